@@ -1,0 +1,45 @@
+"""sb3-uduc: robust model-based RL for Stable-Baselines3 (the UDUC loss, MBPO-style SAC, perturbed RWRL tasks).
+
+Importing the package registers the ``UDUC/...`` gymnasium task IDs (gymnasium 1.x has no entry-point
+plugins, so registration happens on import). Heavier parts (torch models, SACWithModel, evaluation) are
+imported lazily on first attribute access so that ``import sb3_uduc`` stays cheap.
+"""
+
+from __future__ import annotations
+
+import importlib
+from typing import Any
+
+from sb3_uduc.version import __version__
+
+# Public name -> module that defines it (resolved lazily, see ``__getattr__``).
+_LAZY: dict[str, str] = {
+    "make_env": "sb3_uduc.envs",
+    "parse_env_id": "sb3_uduc.envs",
+    "TASKS": "sb3_uduc.envs",
+    "ProbabilisticEnsemble": "sb3_uduc.dynamics",
+    "EnsembleTrainer": "sb3_uduc.dynamics",
+    "ModelEnv": "sb3_uduc.model_env",
+    "ModelRolloutCallback": "sb3_uduc.callbacks",
+    "SACWithModel": "sb3_uduc.sac_with_model",
+    "robust_auc": "sb3_uduc.evaluation.robust_auc",
+}
+
+__all__ = ["__version__", *_LAZY]
+
+
+def __getattr__(name: str) -> Any:
+    if name in _LAZY:
+        return getattr(importlib.import_module(_LAZY[name]), name)
+    raise AttributeError(f"module 'sb3_uduc' has no attribute {name!r}")
+
+
+def _register() -> None:
+    try:
+        from sb3_uduc.envs import register_envs
+    except ImportError:  # pragma: no cover - only while the envs package is being written
+        return
+    register_envs()
+
+
+_register()

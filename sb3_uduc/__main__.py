@@ -1,0 +1,38 @@
+"""Command line: ``python -m sb3_uduc {train,eval,cartpole} ...`` (also installed as ``sb3-uduc``)."""
+
+from __future__ import annotations
+
+import importlib
+import sys
+from collections.abc import Sequence
+
+#: sub-command -> (module, one-line help). Each module exposes ``main(argv: list[str] | None) -> int``.
+COMMANDS: dict[str, tuple[str, str]] = {
+    "train": ("sb3_uduc.train", "train SACWithModel (or SAC) on a task from a zoo config"),
+    "eval": ("sb3_uduc.evaluation.cli", "robustness sweep: train on nominal, test on perturbed tasks"),
+    "cartpole": ("sb3_uduc.experiments.cartpole", "the cart-pole study (physics ensemble + CEM-MPC)"),
+}
+
+
+def main(argv: Sequence[str] | None = None) -> int:
+    """Dispatch to a sub-command.
+
+    :param argv: command-line arguments without the program name (default: ``sys.argv[1:]``)
+    :return: the process exit code
+    """
+    args = list(sys.argv[1:] if argv is None else argv)
+    if not args or args[0] in ("-h", "--help") or args[0] not in COMMANDS:
+        lines = [f"  {name:<9} {help_}" for name, (_, help_) in COMMANDS.items()]
+        msg = "usage: python -m sb3_uduc {" + ",".join(COMMANDS) + "} [options]\n\ncommands:\n" + "\n".join(lines)
+        if args and args[0] not in ("-h", "--help"):
+            print(f"unknown command {args[0]!r}; valid commands: {', '.join(COMMANDS)}\n", file=sys.stderr)
+            print(msg, file=sys.stderr)
+            return 2
+        print(msg)
+        return 0
+    module = importlib.import_module(COMMANDS[args[0]][0])
+    return int(module.main(args[1:]) or 0)
+
+
+if __name__ == "__main__":
+    sys.exit(main())

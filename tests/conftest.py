@@ -1,0 +1,9 @@
+"""Shared pytest setup: headless MuJoCo rendering and one torch thread per test process."""
+
+import os
+
+os.environ.setdefault("MUJOCO_GL", "egl")
+
+import torch  # noqa: E402
+
+torch.set_num_threads(1)
