@@ -6,6 +6,16 @@ export MUJOCO_GL ?= egl
 
 .PHONY: install test test-slow lint format type eval bench cartpole clean
 
+# `make eval` options (empty = the CLI's small default sweep); e.g.
+#   make eval TASK=walker_walk ALGOS="nll l2 fdiv uduc" SEEDS=5 EPISODES=100 CONFIG=paper
+TASK ?=
+ALGOS ?=
+SEEDS ?=
+EPISODES ?=
+CONFIG ?=
+OUT ?=
+BACKEND ?=
+
 install:
 	python3 -m venv $(VENV)
 	$(PIP) install --upgrade pip
@@ -29,6 +39,17 @@ format:
 
 type:
 	$(PY) -m mypy sb3_uduc
+
+eval:
+	$(PY) -m sb3_uduc eval $(if $(TASK),--task $(TASK)) $(if $(ALGOS),--algos $(ALGOS)) \
+		$(if $(SEEDS),--seeds $(SEEDS)) $(if $(EPISODES),--episodes $(EPISODES)) \
+		$(if $(CONFIG),--config $(CONFIG)) $(if $(OUT),--out $(OUT)) $(if $(BACKEND),--backend $(BACKEND))
+
+cartpole:
+	$(PY) -m sb3_uduc cartpole $(ARGS)
+
+bench:
+	for b in benchmarks/*.py; do echo "== $$b"; $(PY) $$b || exit 1; done
 
 clean:
 	rm -rf build dist *.egg-info .pytest_cache .mypy_cache .ruff_cache
