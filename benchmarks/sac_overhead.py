@@ -1,0 +1,134 @@
+"""Wall time per env step: SACWithModel vs SB3 SAC with the same gradient steps, on the same task, in one run.
+
+Both learners use the SAC settings of the zoo entry (default: the CPU-sized ``UDUC/WalkerStand-v0@cpu``: 2x256
+nets, 1 gradient step per env step); SACWithModel additionally trains its ensemble every ``model_train_freq``
+steps and rolls out ``rollouts_per_step * model_train_freq`` model transitions. The breakdown splits the wall
+time into SAC updates, model training, model rollouts and the rest (env steps, action selection, buffer
+writes). Results: a rich table and ``<out>/sac_overhead.json``.
+
+    python benchmarks/sac_overhead.py                      # a few minutes on 2 (shared) cores
+    python benchmarks/sac_overhead.py --steps 1500 --learning-starts 500
+"""
+
+from __future__ import annotations
+
+import argparse
+import json
+import os
+import time
+
+os.environ.setdefault("MUJOCO_GL", "egl")
+from pathlib import Path
+from typing import Any
+
+import torch as th
+from rich.console import Console
+from rich.table import Table
+from stable_baselines3 import SAC
+
+from sb3_uduc.sac_with_model import SACWithModel
+from sb3_uduc.train import resolve_hyperparams
+
+
+class TimedSAC(SAC):
+    """SB3 SAC that accumulates the wall time of its ``train()`` calls."""
+
+    def __init__(self, *args: Any, **kwargs: Any) -> None:
+        super().__init__(*args, **kwargs)
+        self.timings = {"sac_train_s": 0.0}
+
+    def train(self, gradient_steps: int, batch_size: int = 64) -> None:
+        t0 = time.perf_counter()
+        super().train(gradient_steps, batch_size)
+        self.timings["sac_train_s"] += time.perf_counter() - t0
+
+
+def _run(algo: str, env_id: str, variant: str, steps: int, learning_starts: int, seed: int) -> dict[str, Any]:
+    """Train one learner: a warm-up ``learn(learning_starts)`` (random actions) then the training phase."""
+    kwargs, _ = resolve_hyperparams(env_id, None, variant, "sac" if algo == "SAC" else "sac_with_model")
+    kwargs["learning_starts"] = learning_starts
+    policy = kwargs.pop("policy")
+    cls = TimedSAC if algo == "SAC" else SACWithModel
+    extra = {} if algo == "SAC" else {"zoo_variant": None}
+    model = cls(policy, env_id, seed=seed, device="cpu", **kwargs, **extra)
+    t0 = time.perf_counter()
+    model.learn(learning_starts)
+    t1 = time.perf_counter()
+    before = dict(model.timings)
+    model.learn(steps - learning_starts, reset_num_timesteps=False)
+    wall = time.perf_counter() - t1
+    timings = {k: v - before.get(k, 0.0) for k, v in model.timings.items()}
+    n = steps - learning_starts
+    return {
+        "algo": algo,
+        "warmup_s": t1 - t0,
+        "train_phase_s": wall,
+        "ms_per_env_step": 1e3 * wall / n,
+        "sac_train_s": timings.get("sac_train_s", 0.0),
+        "model_train_s": timings.get("model_train_s", 0.0),
+        "rollout_s": timings.get("rollout_s", 0.0),
+        "rest_s": wall - sum(timings.values()),
+        "gradient_steps": int(model._n_updates),
+        "model_updates": int(getattr(model, "_n_model_updates", 0)),
+    }
+
+
+def main() -> None:
+    p = argparse.ArgumentParser(description=__doc__.splitlines()[0])
+    p.add_argument("--env", default="UDUC/WalkerStand-v0")
+    p.add_argument("--variant", default="cpu")
+    p.add_argument("--steps", type=int, default=3000, help="env steps per learner")
+    p.add_argument("--learning-starts", type=int, default=1000)
+    p.add_argument("--seed", type=int, default=0)
+    p.add_argument("--threads", type=int, default=1)
+    p.add_argument("--out", default="benchmarks/results")
+    args = p.parse_args()
+    th.set_num_threads(args.threads)
+    rows = [
+        _run(a, args.env, args.variant, args.steps, args.learning_starts, args.seed)
+        for a in ("SAC", "SACWithModel")
+    ]
+    sac, swm = rows
+    ratio = swm["train_phase_s"] / sac["train_phase_s"]
+    n = args.steps - args.learning_starts
+    table = Table(
+        title=f"{args.env} ({args.variant}): {n} env steps after {args.learning_starts} random ones"
+    )
+    for col in ("learner", "wall s", "ms/env step", "SAC updates s", "model train s", "rollouts s", "rest s"):
+        table.add_column(col, justify="right")
+    table.add_column("grad steps", justify="right")
+    table.add_column("model upd.", justify="right")
+    for r in rows:
+        table.add_row(
+            r["algo"],
+            f"{r['train_phase_s']:.1f}",
+            f"{r['ms_per_env_step']:.2f}",
+            f"{r['sac_train_s']:.1f}",
+            f"{r['model_train_s']:.1f}",
+            f"{r['rollout_s']:.1f}",
+            f"{r['rest_s']:.1f}",
+            str(r["gradient_steps"]),
+            str(r["model_updates"]),
+        )
+    console = Console(width=150)
+    console.print(table)
+    console.print(f"SACWithModel / SAC wall time per env step (training phase): {ratio:.2f}x")
+    out = Path(args.out)
+    out.mkdir(parents=True, exist_ok=True)
+    result = {
+        "env": args.env,
+        "variant": args.variant,
+        "steps": args.steps,
+        "learning_starts": args.learning_starts,
+        "seed": args.seed,
+        "threads": args.threads,
+        "load_avg_1min_at_end": os.getloadavg()[0],
+        "ratio": ratio,
+        "runs": rows,
+    }
+    (out / "sac_overhead.json").write_text(json.dumps(result, indent=2))
+    console.print(f"wrote {out / 'sac_overhead.json'}")
+
+
+if __name__ == "__main__":
+    main()

@@ -1,0 +1,242 @@
+"""Zoo configs: SACWithModel hyperparameters in rl_zoo3's YAML format (``zoo_configs/sac_with_model.yml``).
+
+The bundled file ships inside the package (``sb3_uduc/zoo_configs/sac_with_model.yml``, listed in
+``package_data``); the repository's top-level ``zoo_configs/sac_with_model.yml`` is a symlink to it, so the
+CLI example ``--conf zoo_configs/sac_with_model.yml`` works from a checkout and rl_zoo3 reads the same file.
+
+Entries are keyed by env ID; a variant is a suffix ``@<variant>`` on the key (``UDUC/WalkerStand-v0@cpu``).
+No suffix is the paper's settings (variant ``"paper"``). Perturbed suite IDs use their nominal task's entry.
+
+>>> cfg = load_zoo_config("UDUC/WalkerStand-v0", variant="cpu")
+>>> cfg["n_timesteps"], cfg["policy_kwargs"]
+(15000, {'net_arch': [256, 256]})
+"""
+
+from __future__ import annotations
+
+import copy
+import difflib
+from collections.abc import Mapping
+from pathlib import Path
+from typing import Any
+
+import yaml
+
+__all__ = [
+    "DEFAULT_CONF",
+    "PAPER_VARIANT",
+    "VARIANT_SEP",
+    "ZooConfigError",
+    "ZooEntryNotFoundError",
+    "config_key",
+    "list_zoo_entries",
+    "load_zoo_config",
+    "parse_policy_kwargs",
+    "raw_zoo_entry",
+    "read_zoo_file",
+    "valid_config_keys",
+]
+
+#: The bundled config file (inside the package, so it is found after a regular install too).
+DEFAULT_CONF: Path = Path(__file__).resolve().parent / "zoo_configs" / "sac_with_model.yml"
+
+#: Separator between env ID and variant in a top-level key (``UDUC/WalkerStand-v0@cpu``).
+VARIANT_SEP = "@"
+
+#: Name of the entry without a suffix (the paper's settings).
+PAPER_VARIANT = "paper"
+
+#: rl_zoo3 keys that are not constructor arguments (``n_timesteps`` is returned as the training length).
+ZOO_META_KEYS: tuple[str, ...] = ("n_timesteps", "policy")
+
+
+class ZooConfigError(ValueError):
+    """A config file that cannot be read, or an entry with an unknown key or a malformed value."""
+
+
+class ZooEntryNotFoundError(KeyError):
+    """No entry for an env ID / variant (the message lists the available entries)."""
+
+    def __str__(self) -> str:  # KeyError prints the repr of its message otherwise
+        return str(self.args[0]) if self.args else ""
+
+
+def valid_config_keys() -> list[str]:
+    """Keys an entry may have: ``n_timesteps``, ``policy`` and every SACWithModel keyword argument.
+
+    :return: sorted key names
+    """
+    from sb3_uduc.sac_with_model import SACWithModel
+
+    return sorted({*ZOO_META_KEYS, *SACWithModel.valid_kwargs()})
+
+
+def read_zoo_file(conf: str | Path | None = None) -> dict[str, dict[str, Any]]:
+    """Read a whole zoo config file (YAML, ``yaml.safe_load`` like rl_zoo3).
+
+    :param conf: path of the YAML file (default: the bundled :data:`DEFAULT_CONF`)
+    :return: ``{top-level key: raw entry}``
+    :raises FileNotFoundError: when the file does not exist
+    :raises ZooConfigError: for invalid YAML or a file that is not a mapping of mappings
+    """
+    path = Path(DEFAULT_CONF if conf is None else conf)
+    if not path.is_file():
+        raise FileNotFoundError(f"zoo config file not found: {path}")
+    try:
+        data = yaml.safe_load(path.read_text())
+    except yaml.YAMLError as exc:
+        raise ZooConfigError(f"invalid YAML in {path}: {exc}") from exc
+    if not isinstance(data, dict):
+        raise ZooConfigError(
+            f"{path}: expected a mapping of env IDs to hyperparameter mappings, got {type(data).__name__}"
+        )
+    for key, entry in data.items():
+        if not isinstance(entry, dict):
+            raise ZooConfigError(
+                f"{path}: entry {key!r} must be a mapping of hyperparameters, got {type(entry).__name__}"
+            )
+    return data
+
+
+def list_zoo_entries(conf: str | Path | None = None) -> list[str]:
+    """Top-level keys of a zoo config file.
+
+    :param conf: path of the YAML file (default: the bundled one)
+    :return: keys in file order (``"UDUC/WalkerStand-v0"``, ``"UDUC/WalkerStand-v0@cpu"``, ...)
+    """
+    return list(read_zoo_file(conf))
+
+
+def _nominal_id(env_id: str) -> str:
+    """Suite IDs -> their nominal base ID (perturbed tasks share the nominal task's config)."""
+    try:
+        from sb3_uduc.envs import is_uduc_id, parse_env_id
+    except ImportError:  # pragma: no cover - the envs package is part of the project
+        return env_id
+    if is_uduc_id(env_id):
+        spec, _ = parse_env_id(env_id)
+        return spec.base_id
+    return env_id
+
+
+def config_key(env_id: str, variant: str | None = None) -> str:
+    """Top-level key of an env ID and variant.
+
+    :param env_id: any gymnasium ID; suite IDs (also perturbed ones) map to their nominal base ID
+    :param variant: ``None`` or ``"paper"`` for the un-suffixed entry, else the ``@<variant>`` suffix
+    :return: e.g. ``"UDUC/WalkerStand-v0@cpu"``
+    """
+    base = _nominal_id(env_id)
+    if variant is None or variant == PAPER_VARIANT:
+        return base
+    return f"{base}{VARIANT_SEP}{variant}"
+
+
+def _variants_of(keys: list[str], base: str) -> list[str]:
+    out = []
+    for key in keys:
+        name, _, variant = key.partition(VARIANT_SEP)
+        if name == base:
+            out.append(variant or PAPER_VARIANT)
+    return out
+
+
+def raw_zoo_entry(env_id: str, conf: str | Path | None = None, variant: str | None = None) -> dict[str, Any]:
+    """One entry as written in the file (merge keys resolved, nothing else converted): what rl_zoo3 reads.
+
+    :param env_id: env ID (perturbed suite IDs use their nominal task's entry)
+    :param conf: path of the YAML file (default: the bundled one)
+    :param variant: ``None``/``"paper"`` or a suffix such as ``"cpu"``
+    :return: a deep copy of the entry
+    :raises ZooEntryNotFoundError: when the file has no such entry (lists what it has)
+    """
+    data = read_zoo_file(conf)
+    key = config_key(env_id, variant)
+    if key not in data:
+        base = _nominal_id(env_id)
+        variants = _variants_of(list(data), base)
+        where = conf if conf is not None else DEFAULT_CONF
+        if variants:
+            msg = f"no zoo config variant {variant or PAPER_VARIANT!r} for {base!r} in {where}; valid variants: {', '.join(variants)}"
+        else:
+            close = difflib.get_close_matches(key, list(data), n=1)
+            hint = f" (did you mean {close[0]!r}?)" if close else ""
+            msg = f"no zoo config entry {key!r} in {where}{hint}; valid entries: {', '.join(data)}"
+        raise ZooEntryNotFoundError(msg)
+    return copy.deepcopy(data[key])
+
+
+def parse_policy_kwargs(value: str | Mapping[str, Any] | None) -> dict[str, Any]:
+    """``policy_kwargs`` as rl_zoo3 writes it (a Python expression string) or as a mapping -> a dict.
+
+    The string is evaluated with no builtins and only ``dict``, ``list``, ``tuple``, ``nn``/``th``/``torch``
+    in scope (e.g. ``"dict(net_arch=[256, 256], activation_fn=nn.ReLU)"``).
+
+    :param value: the raw value
+    :return: policy keyword arguments
+    :raises ZooConfigError: when the string does not evaluate to a mapping
+    """
+    if value is None:
+        return {}
+    if isinstance(value, Mapping):
+        return dict(value)
+    if not isinstance(value, str):
+        raise ZooConfigError(
+            f"policy_kwargs must be a mapping or a string like 'dict(net_arch=[256, 256])', got {value!r}"
+        )
+    import torch
+
+    scope = {"dict": dict, "list": list, "tuple": tuple, "nn": torch.nn, "th": torch, "torch": torch}
+    try:
+        out = eval(value, {"__builtins__": {}}, scope)
+    except Exception as exc:
+        raise ZooConfigError(f"cannot evaluate policy_kwargs {value!r}: {exc}") from exc
+    if not isinstance(out, Mapping):
+        raise ZooConfigError(f"policy_kwargs {value!r} must evaluate to a dict, got {type(out).__name__}")
+    return dict(out)
+
+
+def _convert(entry: dict[str, Any], where: str) -> dict[str, Any]:
+    valid = valid_config_keys()
+    unknown = sorted(set(entry) - set(valid))
+    if unknown:
+        hints = []
+        for key in unknown:
+            close = difflib.get_close_matches(key, valid, n=1)
+            hints.append(f"{key!r}" + (f" (did you mean {close[0]!r}?)" if close else ""))
+        raise ZooConfigError(f"{where}: unknown key(s) {', '.join(hints)}; valid keys: {', '.join(valid)}")
+    out = dict(entry)
+    if "n_timesteps" in out:
+        try:
+            out["n_timesteps"] = int(float(out["n_timesteps"]))
+        except (TypeError, ValueError):
+            raise ZooConfigError(
+                f"{where}: n_timesteps must be a number, got {out['n_timesteps']!r}"
+            ) from None
+    if "policy_kwargs" in out:
+        out["policy_kwargs"] = parse_policy_kwargs(out["policy_kwargs"])
+    if isinstance(out.get("train_freq"), list):  # rl_zoo3 does the same
+        out["train_freq"] = tuple(out["train_freq"])
+    return out
+
+
+def load_zoo_config(
+    env_id: str, conf: str | Path | None = None, variant: str | None = None
+) -> dict[str, Any]:
+    """SACWithModel keyword arguments (plus ``n_timesteps`` and ``policy``) for an env from a zoo config.
+
+    ``policy_kwargs`` strings are evaluated, ``n_timesteps`` becomes an int and ``train_freq`` lists become
+    tuples (as rl_zoo3 does). The result can be passed straight on: ``SACWithModel(env_id, **cfg)``.
+
+    :param env_id: env ID; perturbed suite IDs (``UDUC/WalkerWalk-damping5-v0``) use the nominal entry
+    :param conf: path of the YAML file (default: the bundled ``zoo_configs/sac_with_model.yml``)
+    :param variant: ``None``/``"paper"`` = the paper's settings (the un-suffixed key), ``"cpu"`` = the
+        CPU-sized entry, or any other ``@<variant>`` suffix present in the file
+    :return: a fresh dict
+    :raises FileNotFoundError: when ``conf`` does not exist
+    :raises ZooEntryNotFoundError: (a ``KeyError``) when there is no entry for the env/variant
+    :raises ZooConfigError: (a ``ValueError``) for invalid YAML or unknown keys (the message lists valid ones)
+    """
+    entry = raw_zoo_entry(env_id, conf, variant)
+    where = f"{conf if conf is not None else DEFAULT_CONF} [{config_key(env_id, variant)}]"
+    return _convert(entry, where)

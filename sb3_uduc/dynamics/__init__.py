@@ -1,0 +1,27 @@
+"""Dynamics models: the vectorized probabilistic ensemble, its losses (NLL, L2, FDIV, UDUC) and trainer."""
+
+from __future__ import annotations
+
+from sb3_uduc.dynamics.ensemble import ProbabilisticEnsemble
+from sb3_uduc.dynamics.losses import LOSS_NAMES, fdiv_regularizer, gaussian_nll, l2_penalty, uduc_loss
+from sb3_uduc.dynamics.trainer import (
+    DEFAULT_REG_COEF,
+    FALLBACK_REG_COEF,
+    EnsembleTrainer,
+    NonFiniteLossError,
+    default_reg_coef,
+)
+
+__all__ = [
+    "DEFAULT_REG_COEF",
+    "FALLBACK_REG_COEF",
+    "LOSS_NAMES",
+    "EnsembleTrainer",
+    "NonFiniteLossError",
+    "ProbabilisticEnsemble",
+    "default_reg_coef",
+    "fdiv_regularizer",
+    "gaussian_nll",
+    "l2_penalty",
+    "uduc_loss",
+]

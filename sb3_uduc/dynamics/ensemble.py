@@ -1,0 +1,379 @@
+"""Vectorized probabilistic ensemble (PETS/MBPO style) with per-member target networks.
+
+All ``B`` members are evaluated at once: every layer holds weights shaped ``[B, in, out]`` and is applied with
+one batched matrix multiply (``torch.baddbmm``) over ``[B, N, in]`` activations, so there is no Python loop
+over members. Each member maps normalized ``[obs, action]`` to the mean and log-variance of a diagonal Gaussian
+over ``[next_obs - obs, reward]`` (delta state plus the learned reward).
+"""
+
+from __future__ import annotations
+
+import itertools
+import math
+from collections.abc import Sequence
+
+import numpy as np
+import torch
+import torch.nn.functional as F
+from stable_baselines3.common.utils import get_device, polyak_update
+from torch import Tensor, nn
+
+ArrayOrTensor = np.ndarray | Tensor
+
+
+def _as_float_tensor(value: ArrayOrTensor, device: torch.device, name: str) -> Tensor:
+    if isinstance(value, np.ndarray):
+        value = torch.as_tensor(value)
+    if not isinstance(value, Tensor):
+        raise TypeError(f"{name} must be a numpy array or a torch tensor, got {type(value).__name__}")
+    return value.to(device=device, dtype=torch.float32)
+
+
+class ProbabilisticEnsemble(nn.Module):
+    """Ensemble of ``B`` Gaussian MLPs over ``[delta obs, reward]``, computed with batched matmuls.
+
+    Architecture (Table 4 of the paper): ``len(hidden_sizes)`` hidden layers with ``activation_fn`` (SiLU),
+    a linear output layer producing ``2 * (obs_dim + 1)`` values per member (mean and raw log-variance). The
+    log-variance is softly bounded between learnable per-member ``min_logvar`` / ``max_logvar`` (PETS, Chua et
+    al. 2018)::
+
+        logvar = max_logvar - softplus(max_logvar - raw)
+        logvar = min_logvar + softplus(logvar - min_logvar)
+
+    and :meth:`logvar_bound_penalty` (``coef * sum(max_logvar - min_logvar)``) is added to the training loss
+    so that the bounds tighten around the data.
+
+    Inputs are normalized with a per-dimension mean and standard deviation (:meth:`fit_normalizer`, floored at
+    ``min_std``) stored as buffers. Every parameter has a target copy ``theta_bar`` (buffers with the prefix
+    ``target_``), initialised to ``theta`` and moved with :meth:`update_target`. The state dict therefore holds
+    parameters, targets, the normalizer, the log-variance bounds and the elite mask.
+
+    :param obs_dim: observation dimension.
+    :param act_dim: action dimension.
+    :param ensemble_size: number of members ``B``.
+    :param hidden_sizes: hidden layer widths (default: 4 x 200, Table 4).
+    :param activation_fn: activation module class (default ``nn.SiLU``).
+    :param init_max_logvar: initial upper log-variance bound.
+    :param init_min_logvar: initial lower log-variance bound.
+    :param logvar_penalty_coef: coefficient of the bound penalty.
+    :param min_std: floor on the input normalizer's standard deviation.
+    :param device: torch device (``"auto"``: CUDA when available).
+    """
+
+    input_mean: Tensor
+    input_std: Tensor
+    elite_mask: Tensor
+
+    def __init__(
+        self,
+        obs_dim: int,
+        act_dim: int,
+        ensemble_size: int = 5,
+        hidden_sizes: Sequence[int] = (200, 200, 200, 200),
+        activation_fn: type[nn.Module] = nn.SiLU,
+        init_max_logvar: float = 0.5,
+        init_min_logvar: float = -10.0,
+        logvar_penalty_coef: float = 0.01,
+        min_std: float = 1e-3,
+        device: torch.device | str = "auto",
+    ) -> None:
+        super().__init__()
+        for name, value in (("obs_dim", obs_dim), ("act_dim", act_dim), ("ensemble_size", ensemble_size)):
+            if int(value) != value or value < 1:
+                raise ValueError(f"{name} must be a positive integer, got {value!r}")
+        if any(int(h) != h or h < 1 for h in hidden_sizes):
+            raise ValueError(f"hidden_sizes must be positive integers, got {tuple(hidden_sizes)}")
+        if not init_min_logvar < init_max_logvar:
+            raise ValueError(
+                f"need init_min_logvar < init_max_logvar, got {init_min_logvar}, {init_max_logvar}"
+            )
+        if min_std <= 0:
+            raise ValueError(f"min_std must be > 0, got {min_std}")
+        self.obs_dim = int(obs_dim)
+        self.act_dim = int(act_dim)
+        self.ensemble_size = int(ensemble_size)
+        self.hidden_sizes = tuple(int(h) for h in hidden_sizes)
+        self.in_dim = self.obs_dim + self.act_dim
+        self.out_dim = self.obs_dim + 1  # [delta obs, reward]
+        self.logvar_penalty_coef = float(logvar_penalty_coef)
+        self.min_std = float(min_std)
+        self.activation = activation_fn()
+
+        sizes = [self.in_dim, *self.hidden_sizes, 2 * self.out_dim]
+        n_members = self.ensemble_size
+        self.weights = nn.ParameterList()
+        self.biases = nn.ParameterList()
+        for fan_in, fan_out in itertools.pairwise(sizes):
+            weight = torch.empty(n_members, fan_in, fan_out)
+            # MBPO / mbrl-lib initialisation: truncated normal with std 1 / (2 sqrt(fan_in)), zero bias.
+            std = 1.0 / (2.0 * math.sqrt(fan_in))
+            nn.init.trunc_normal_(weight, std=std, a=-2.0 * std, b=2.0 * std)
+            self.weights.append(nn.Parameter(weight))
+            self.biases.append(nn.Parameter(torch.zeros(n_members, 1, fan_out)))
+        self.max_logvar = nn.Parameter(torch.full((n_members, 1, self.out_dim), float(init_max_logvar)))
+        self.min_logvar = nn.Parameter(torch.full((n_members, 1, self.out_dim), float(init_min_logvar)))
+
+        # Target copy theta_bar of every parameter (same order as ``ordered_parameters()``), as buffers.
+        self._target_names: list[str] = []
+        n_layers = len(self.weights)
+        names = [f"weights_{i}" for i in range(n_layers)] + [f"biases_{i}" for i in range(n_layers)]
+        for name, param in zip([*names, "max_logvar", "min_logvar"], self.ordered_parameters(), strict=True):
+            self.register_buffer("target_" + name, param.detach().clone())
+            self._target_names.append("target_" + name)
+
+        self.register_buffer("input_mean", torch.zeros(self.in_dim))
+        self.register_buffer("input_std", torch.ones(self.in_dim))
+        self.register_buffer("elite_mask", torch.ones(n_members, dtype=torch.bool))
+        self.to(get_device(device))
+
+    # ------------------------------------------------------------------ properties / helpers
+    @property
+    def device(self) -> torch.device:
+        """Device of the parameters."""
+        return self.max_logvar.device
+
+    @property
+    def num_layers(self) -> int:
+        """Number of linear layers (hidden layers + output layer)."""
+        return len(self.weights)
+
+    def ordered_parameters(self) -> list[nn.Parameter]:
+        """All parameters in a fixed order: layer weights, layer biases, ``max_logvar``, ``min_logvar``.
+
+        :return: list of parameters, each with the member dimension first.
+        """
+        return [*self.weights, *self.biases, self.max_logvar, self.min_logvar]
+
+    def target_parameters(self) -> list[Tensor]:
+        """Target tensors ``theta_bar``, in the same order as :meth:`ordered_parameters`.
+
+        :return: list of buffers.
+        """
+        return [getattr(self, name) for name in self._target_names]
+
+    def network_parameters(self) -> list[nn.Parameter]:
+        """The MLP weights and biases (no log-variance bounds): what the L2 baseline penalizes.
+
+        :return: list of parameters, each with the member dimension first.
+        """
+        return [*self.weights, *self.biases]
+
+    @property
+    def elites(self) -> Tensor:
+        """Indices of the elite members (all members unless :meth:`set_elites` chose fewer)."""
+        return torch.nonzero(self.elite_mask, as_tuple=False).flatten()
+
+    def set_elites(self, indices: Sequence[int] | Tensor) -> None:
+        """Restrict random-member sampling in :meth:`predict` to ``indices``.
+
+        :param indices: member indices (non-empty, each in ``[0, ensemble_size)``).
+        """
+        idx = torch.as_tensor(indices, dtype=torch.long).flatten()
+        if idx.numel() == 0 or int(idx.min()) < 0 or int(idx.max()) >= self.ensemble_size:
+            raise ValueError(
+                f"elite indices must be a non-empty subset of 0..{self.ensemble_size - 1}, got {idx}"
+            )
+        mask = torch.zeros(self.ensemble_size, dtype=torch.bool, device=self.device)
+        mask[idx.to(self.device)] = True
+        self.elite_mask.copy_(mask)
+
+    # ------------------------------------------------------------------ normalizer
+    @torch.no_grad()
+    def fit_normalizer(self, obs: ArrayOrTensor, actions: ArrayOrTensor) -> None:
+        """Set the input normalizer from data: per-dimension mean and std of ``[obs, action]``.
+
+        The std is floored at ``min_std`` (a constant input dimension would otherwise divide by zero).
+
+        :param obs: observations ``[N, obs_dim]``.
+        :param actions: actions ``[N, act_dim]``.
+        """
+        inputs = self._raw_inputs(obs, actions)
+        if inputs.shape[0] < 2:
+            raise ValueError(f"fit_normalizer needs at least 2 rows, got {inputs.shape[0]}")
+        self.input_mean.copy_(inputs.mean(dim=0))
+        self.input_std.copy_(inputs.std(dim=0).clamp_min(self.min_std))
+
+    def _raw_inputs(self, obs: ArrayOrTensor, actions: ArrayOrTensor) -> Tensor:
+        obs_t = _as_float_tensor(obs, self.device, "obs")
+        act_t = _as_float_tensor(actions, self.device, "actions")
+        if obs_t.dim() != 2 or obs_t.shape[1] != self.obs_dim:
+            raise ValueError(f"obs must be [N, obs_dim={self.obs_dim}], got shape {tuple(obs_t.shape)}")
+        if act_t.dim() != 2 or act_t.shape[1] != self.act_dim or act_t.shape[0] != obs_t.shape[0]:
+            raise ValueError(
+                f"actions must be [N={obs_t.shape[0]}, act_dim={self.act_dim}], got shape {tuple(act_t.shape)}"
+            )
+        return torch.cat([obs_t, act_t], dim=-1)
+
+    def normalize_inputs(self, obs: ArrayOrTensor, actions: ArrayOrTensor) -> Tensor:
+        """Concatenate and normalize ``[obs, action]``.
+
+        :param obs: observations ``[N, obs_dim]``.
+        :param actions: actions ``[N, act_dim]``.
+        :return: normalized inputs ``[N, obs_dim + act_dim]``.
+        """
+        return (self._raw_inputs(obs, actions) - self.input_mean) / self.input_std
+
+    # ------------------------------------------------------------------ forward
+    def _layer_tensors(self, use_target: bool) -> tuple[list[Tensor], list[Tensor], Tensor, Tensor]:
+        if not use_target:
+            return list(self.weights), list(self.biases), self.max_logvar, self.min_logvar
+        targets = self.target_parameters()
+        n = self.num_layers
+        return targets[:n], targets[n : 2 * n], targets[2 * n], targets[2 * n + 1]
+
+    def _mlp(
+        self, x: Tensor, weights: list[Tensor], biases: list[Tensor], max_logvar: Tensor, min_logvar: Tensor
+    ) -> tuple[Tensor, Tensor]:
+        n_members = weights[0].shape[0]
+        if x.dim() == 2:
+            # Shared rows: the first layer broadcasts one [N, in] input to every member.
+            h = torch.matmul(x, weights[0]) + biases[0]
+        else:
+            h = torch.baddbmm(biases[0], x, weights[0])
+        for weight, bias in zip(weights[1:], biases[1:], strict=True):
+            h = torch.baddbmm(bias, self.activation(h), weight)
+        assert h.shape[0] == n_members
+        mean, raw_logvar = h.split(self.out_dim, dim=-1)
+        logvar = max_logvar - F.softplus(max_logvar - raw_logvar)
+        logvar = min_logvar + F.softplus(logvar - min_logvar)
+        return mean, logvar
+
+    def forward(self, x: Tensor, use_target: bool = False) -> tuple[Tensor, Tensor]:
+        """Mean and log-variance of every member for normalized inputs.
+
+        :param x: normalized inputs ``[B, N, in_dim]`` (member ``b`` sees ``x[b]``) or ``[N, in_dim]`` (all
+            members see the same rows).
+        :param use_target: evaluate the target parameters ``theta_bar`` instead of ``theta``.
+        :return: ``(mean, logvar)``, each ``[B, N, obs_dim + 1]`` over ``[delta obs, reward]``.
+        """
+        if (
+            x.dim() not in (2, 3)
+            or x.shape[-1] != self.in_dim
+            or (x.dim() == 3 and x.shape[0] != self.ensemble_size)
+        ):
+            raise ValueError(
+                f"x must be [B={self.ensemble_size}, N, in_dim={self.in_dim}] or [N, in_dim={self.in_dim}], "
+                f"got shape {tuple(x.shape)}"
+            )
+        return self._mlp(x, *self._layer_tensors(use_target))
+
+    def logvar_bound_penalty(self) -> Tensor:
+        """Per-member penalty ``coef * sum(max_logvar - min_logvar)`` that tightens the soft bounds.
+
+        :return: ``[B]``.
+        """
+        return self.logvar_penalty_coef * (self.max_logvar - self.min_logvar).sum(dim=(1, 2))
+
+    # ------------------------------------------------------------------ prediction (original units)
+    @torch.no_grad()
+    def members_distribution(
+        self, obs: ArrayOrTensor, actions: ArrayOrTensor, use_target: bool = False
+    ) -> tuple[Tensor, Tensor]:
+        """Every member's Gaussian over ``[delta obs, reward]`` at the given rows (no gradient).
+
+        :param obs: observations ``[N, obs_dim]``.
+        :param actions: actions ``[N, act_dim]``.
+        :param use_target: use the target parameters.
+        :return: ``(mean, logvar)``, each ``[B, N, obs_dim + 1]``.
+        """
+        return self.forward(self.normalize_inputs(obs, actions), use_target=use_target)
+
+    def _grouped_forward(self, x: Tensor, member_idx: Tensor, use_target: bool) -> tuple[Tensor, Tensor]:
+        """Evaluate row ``n`` with member ``member_idx[n]`` only (rows grouped by member, padded, one bmm)."""
+        n_rows = x.shape[0]
+        counts = torch.bincount(member_idx, minlength=self.ensemble_size)
+        present = torch.nonzero(counts, as_tuple=False).flatten()
+        weights, biases, max_lv, min_lv = self._layer_tensors(use_target)
+        if present.numel() < self.ensemble_size:
+            # Compact to the members actually used (e.g. elites only): gather their weights.
+            weights = [w.index_select(0, present) for w in weights]
+            biases = [b.index_select(0, present) for b in biases]
+            max_lv, min_lv = max_lv.index_select(0, present), min_lv.index_select(0, present)
+            slot = torch.full((self.ensemble_size,), -1, dtype=torch.long, device=x.device)
+            slot[present] = torch.arange(present.numel(), device=x.device)
+            group = slot[member_idx]
+            counts = counts.index_select(0, present)
+        else:
+            group = member_idx
+        order = torch.argsort(group, stable=True)
+        sorted_group = group[order]
+        starts = torch.cumsum(counts, dim=0) - counts
+        position = torch.arange(n_rows, device=x.device) - starts[sorted_group]
+        max_count = int(counts.max())
+        padded = x.new_zeros(present.numel(), max_count, x.shape[1])
+        padded[sorted_group, position] = x.index_select(0, order)
+        mean_p, logvar_p = self._mlp(padded, weights, biases, max_lv, min_lv)
+        mean = torch.empty(n_rows, self.out_dim, device=x.device, dtype=x.dtype)
+        logvar = torch.empty_like(mean)
+        mean[order] = mean_p[sorted_group, position]
+        logvar[order] = logvar_p[sorted_group, position]
+        return mean, logvar
+
+    @torch.no_grad()
+    def predict(
+        self,
+        obs: Tensor,
+        actions: Tensor,
+        member_idx: Tensor | None = None,
+        use_target: bool = False,
+        deterministic: bool = False,
+        generator: torch.Generator | None = None,
+    ) -> tuple[Tensor, Tensor]:
+        """Next observation and reward in original units, one member per row (trajectory sampling).
+
+        Only the chosen member is computed for each row: rows are grouped by member, padded to the largest
+        group and evaluated with one batched matmul per layer.
+
+        :param obs: observations ``[N, obs_dim]``.
+        :param actions: actions ``[N, act_dim]``.
+        :param member_idx: member index per row ``[N]`` (long); ``None``: a uniformly random elite per row.
+        :param use_target: predict with the target parameters ``theta_bar`` (as Algorithm 1's rollouts do).
+        :param deterministic: return the mean instead of sampling ``mean + std * eps``.
+        :param generator: torch generator for the member choice and the Gaussian noise.
+        :return: ``(next_obs [N, obs_dim], reward [N])``.
+        """
+        x = self.normalize_inputs(obs, actions)
+        n_rows = x.shape[0]
+        if member_idx is None:
+            elites = self.elites
+            choice = torch.randint(elites.numel(), (n_rows,), device=self.device, generator=generator)
+            member_idx = elites[choice]
+        else:
+            member_idx = torch.as_tensor(member_idx, device=self.device)
+            if member_idx.shape != (n_rows,) or member_idx.dtype not in (torch.int64, torch.int32):
+                raise ValueError(
+                    f"member_idx must be an integer tensor of shape [N={n_rows}], "
+                    f"got {member_idx.dtype} {tuple(member_idx.shape)}"
+                )
+            member_idx = member_idx.long()
+            if n_rows and (int(member_idx.min()) < 0 or int(member_idx.max()) >= self.ensemble_size):
+                raise ValueError(
+                    f"member_idx values must lie in [0, {self.ensemble_size}), got out-of-range ids"
+                )
+        if n_rows == 0:
+            return x.new_zeros(0, self.obs_dim), x.new_zeros(0)
+        mean, logvar = self._grouped_forward(x, member_idx, use_target)
+        if deterministic:
+            out = mean
+        else:
+            noise = torch.randn(mean.shape, device=mean.device, dtype=mean.dtype, generator=generator)
+            out = mean + torch.exp(0.5 * logvar) * noise
+        obs_t = _as_float_tensor(obs, self.device, "obs")
+        return obs_t + out[:, : self.obs_dim], out[:, self.obs_dim]
+
+    # ------------------------------------------------------------------ targets
+    @torch.no_grad()
+    def update_target(self, rho: float) -> None:
+        """Polyak update ``theta_bar <- rho * theta + (1 - rho) * theta_bar`` for every member.
+
+        :param rho: update rate in ``[0, 1]`` (1 copies ``theta``; 0 leaves the targets unchanged).
+        """
+        if not 0.0 <= rho <= 1.0:
+            raise ValueError(f"rho must be in [0, 1], got {rho}")
+        polyak_update(self.ordered_parameters(), self.target_parameters(), rho)
+
+    def extra_repr(self) -> str:
+        return (
+            f"obs_dim={self.obs_dim}, act_dim={self.act_dim}, ensemble_size={self.ensemble_size}, "
+            f"hidden_sizes={self.hidden_sizes}"
+        )

@@ -1,0 +1,170 @@
+"""Training losses for probabilistic ensembles: Gaussian NLL (Eq. 1), UDUC (Eq. 3), and the L2 / FDIV baselines.
+
+Every function works on plain tensors shaped ``[B, N, D]`` (ensemble member, row, output dimension), so any
+ensemble can use them: the neural :class:`~sb3_uduc.dynamics.ensemble.ProbabilisticEnsemble` as well as a
+physics-parameter ensemble with a fixed log-variance (the cart-pole study). Nothing here reduces over the
+member axis: the caller decides how per-member losses are combined (the trainer sums them, so each member's
+gradient does not depend on the ensemble size).
+"""
+
+from __future__ import annotations
+
+from collections.abc import Iterable
+
+import torch
+from torch import Tensor
+
+#: Names accepted by :class:`~sb3_uduc.dynamics.trainer.EnsembleTrainer` (``loss=...``).
+LOSS_NAMES: tuple[str, ...] = ("nll", "l2", "fdiv", "uduc")
+
+#: Accepted values of the ``reduction`` argument (reduction over the output dimension ``D``).
+REDUCTIONS: tuple[str, ...] = ("mean", "sum")
+
+
+def _check_reduction(reduction: str) -> None:
+    if reduction not in REDUCTIONS:
+        raise ValueError(f"Unknown reduction {reduction!r}; valid choices: {', '.join(REDUCTIONS)}")
+
+
+def _reduce(values: Tensor, reduction: str) -> Tensor:
+    _check_reduction(reduction)
+    return values.mean(dim=-1) if reduction == "mean" else values.sum(dim=-1)
+
+
+def gaussian_nll(mean: Tensor, logvar: Tensor, target: Tensor, reduction: str = "mean") -> Tensor:
+    """Negative log-likelihood of a diagonal Gaussian without constants (Eq. 1 of the paper).
+
+    ``(mu - y)^T Sigma^-1 (mu - y) + log det Sigma`` with ``Sigma = diag(exp(logvar))``. Note that Eq. 1 (and
+    hence this function) omits the usual factor 1/2 and the ``log(2 pi)`` constant.
+
+    :param mean: predicted means, ``[..., D]`` (typically ``[B, N, D]``).
+    :param logvar: predicted log-variances, broadcastable to ``mean`` (e.g. a fixed ``[D]`` log-variance).
+    :param target: targets, broadcastable to ``mean`` (e.g. ``[N, D]`` shared by all members).
+    :param reduction: how the ``D`` per-dimension terms are combined: ``"mean"`` (average, as mbrl-lib does)
+        or ``"sum"`` (the literal Eq. 1, a full log-density).
+    :return: the loss with the last dimension reduced, e.g. ``[B, N]``.
+    """
+    _check_reduction(reduction)
+    inv_var = torch.exp(-logvar)
+    per_dim = (mean - target).square() * inv_var + logvar
+    return _reduce(per_dim, reduction)
+
+
+def uduc_loss(
+    mean: Tensor,
+    logvar: Tensor,
+    target: Tensor,
+    negatives: Tensor,
+    tau: float = 1.0,
+    reg_coef: float = 1.0,
+    self_regularization: bool = True,
+    reduction: str = "mean",
+) -> tuple[Tensor, Tensor]:
+    """UDUC loss (Eq. 3): the Gaussian NLL plus a contrastive log-sum-exp regularizer.
+
+    For member ``b`` and row ``n``::
+
+        L = L_PE(theta_b; s') + reg_coef * log sum_{x in X} exp(-L_PE(theta_b; x) / tau)
+
+    where ``X = {s'} U {x_j}``: the real target ``s'`` and one sample ``x_j`` from every member's target network
+    (``j = 1..J``). With ``self_regularization=False`` member ``b``'s own sample ``x_b`` is left out of its set
+    (this needs ``J == B``). With ``reg_coef = 1`` this is exactly Eq. 3, which equals
+    ``(1 - 1/tau) L_PE + InfoNCE``; ``reg_coef = 0`` gives exactly the NLL. Table 5's "regularization
+    coefficient" is ``reg_coef``.
+
+    The samples are treated as constants (detached here): the gradient reaches ``theta_b`` only through member
+    ``b``'s own ``mean`` and ``logvar`` evaluated at every element of ``X``.
+
+    :param mean: member means ``[B, N, D]``.
+    :param logvar: member log-variances, broadcastable to ``[B, N, D]``.
+    :param target: real targets, ``[B, N, D]`` (each member its own rows) or ``[N, D]`` (shared rows).
+    :param negatives: target-network samples. ``[J, N, D]`` when all members use the same rows (row ``n`` of
+        every member is the same input), or ``[J, B, N, D]`` with ``negatives[j, b]`` drawn from target ``j`` at
+        member ``b``'s rows.
+    :param tau: temperature ``tau > 0``.
+    :param reg_coef: coefficient ``lambda`` of the log-sum-exp term.
+    :param self_regularization: include each member's own target sample in its contrast set.
+    :param reduction: reduction of the NLL over ``D`` (``"mean"`` or ``"sum"``); it sets the scale of
+        ``L_PE`` and therefore the effective temperature.
+    :return: ``(total, regularizer)``, both ``[B, N]``; ``regularizer`` is the log-sum-exp term (without
+        ``reg_coef``).
+    """
+    _check_reduction(reduction)
+    if tau <= 0:
+        raise ValueError(f"tau must be > 0, got {tau}")
+    if mean.dim() != 3:
+        raise ValueError(f"mean must be [B, N, D], got shape {tuple(mean.shape)}")
+    n_members, n_rows, n_dims = mean.shape
+    shape = tuple(negatives.shape)
+    ok = (len(shape) == 3 and shape[1:] == (n_rows, n_dims)) or (
+        len(shape) == 4 and shape[1:] == (n_members, n_rows, n_dims)
+    )
+    if not ok:
+        raise ValueError(
+            f"negatives must be [J, N, D] = [J, {n_rows}, {n_dims}] (shared rows) or "
+            f"[J, B, N, D] = [J, {n_members}, {n_rows}, {n_dims}]; got {shape}"
+        )
+    negatives = negatives.detach()
+    if negatives.dim() == 3:
+        negatives = negatives.unsqueeze(1)  # the same samples for every member
+    n_neg = negatives.shape[0]
+
+    positive = gaussian_nll(mean, logvar, target, reduction)  # [B, N]
+    # L_PE(theta_b; x_j) for every sample j: [J, B, N]
+    negative = gaussian_nll(mean.unsqueeze(0), logvar, negatives, reduction)
+    logits = torch.cat([positive.unsqueeze(0), negative], dim=0) / -tau  # [1 + J, B, N]
+    if not self_regularization:
+        if n_neg != n_members:
+            raise ValueError(
+                "self_regularization=False needs one negative per member (J == B) to know which sample is the "
+                f"member's own; got J={n_neg}, B={n_members}"
+            )
+        own = torch.eye(n_members, dtype=torch.bool, device=mean.device)  # [J, B]
+        mask = torch.cat([torch.zeros(1, n_members, dtype=torch.bool, device=mean.device), own], dim=0)
+        logits = logits.masked_fill(mask.unsqueeze(-1), float("-inf"))
+    regularizer = torch.logsumexp(logits, dim=0)  # [B, N]
+    return positive + reg_coef * regularizer, regularizer
+
+
+def l2_penalty(params: Iterable[Tensor], per_member: bool = False) -> Tensor:
+    """Euclidean norm of the parameters, ``sqrt(theta^T theta)`` (the norm, not its square).
+
+    :param params: parameter tensors.
+    :param per_member: if True every tensor's leading dimension indexes the ensemble member and one norm per
+        member is returned (shape ``[B]``), so that member ``b``'s penalty only involves ``theta_b``.
+    :return: a scalar tensor, or ``[B]`` with ``per_member=True``.
+    """
+    params = list(params)
+    if not params:
+        raise ValueError("l2_penalty needs at least one parameter tensor")
+    if per_member:
+        squares = sum(p.square().reshape(p.shape[0], -1).sum(dim=1) for p in params)
+    else:
+        squares = sum(p.square().sum() for p in params)
+    assert isinstance(squares, Tensor)
+    return squares.sqrt()
+
+
+def fdiv_regularizer(means: Tensor, reduction: str = "mean") -> Tensor:
+    """Diversity regularizer of the FDIV baseline (Tiulpin & Blaschko 2022), on mean predictions.
+
+    For member ``k``: ``log sum_{j != k} exp(-mean_m ||mu_k(x_m) - mu_j(x_m)||^2)`` with the other members'
+    means detached (member ``k`` is pushed away from the others, not the other way round). Minimizing it
+    increases the distance between member ``k``'s function and its closest other members on the points ``x_m``
+    (in the FDIV baseline: inputs drawn from a widened Gaussian around the data).
+
+    :param means: member means at the same ``M`` points, ``[B, M, D]``.
+    :param reduction: how the squared difference is combined over ``D``: ``"sum"`` (the squared Euclidean norm)
+        or ``"mean"`` (per-dimension average, the same scale as the NLL with ``reduction="mean"``).
+    :return: ``[B]``; zeros for a single-member ensemble (no other member to differ from).
+    """
+    _check_reduction(reduction)
+    if means.dim() != 3:
+        raise ValueError(f"means must be [B, M, D], got shape {tuple(means.shape)}")
+    n_members = means.shape[0]
+    if n_members < 2:
+        return means.new_zeros(n_members)
+    diff = means.unsqueeze(1) - means.detach().unsqueeze(0)  # [k, j, M, D]
+    dist = _reduce(diff.square(), reduction).mean(dim=-1)  # [k, j]
+    eye = torch.eye(n_members, dtype=torch.bool, device=means.device)
+    return torch.logsumexp((-dist).masked_fill(eye, float("-inf")), dim=1)

@@ -1,0 +1,1 @@
+"""Robustness evaluation: Robust-AUC (``robust_auc``) and the train-on-nominal / test-on-perturbed sweep."""

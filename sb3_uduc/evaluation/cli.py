@@ -1,0 +1,257 @@
+"""``python -m sb3_uduc eval``: the robustness sweep (train on the nominal task, test on perturbed ones).
+
+Examples::
+
+    python -m sb3_uduc eval                                   # the small default sweep (make eval)
+    python -m sb3_uduc eval --task walker_walk --algos nll l2 fdiv uduc --seeds 5 --episodes 100 --config paper
+    python -m sb3_uduc eval --model my_sac.zip --env UDUC/WalkerStand-v0 --episodes 10
+    python -m sb3_uduc eval --list                            # tasks, parameters, algorithms, presets
+"""
+
+from __future__ import annotations
+
+import argparse
+import hashlib
+import json
+import sys
+import time
+from collections.abc import Sequence
+from pathlib import Path
+from typing import Any
+
+__all__ = ["build_parser", "main"]
+
+_DEFAULT_HELP = (
+    "Without options this runs the DEFAULT sweep (--config default, about 15 minutes on 2 CPU cores): "
+    "walker_stand, algorithms nll (MBPO), uduc (MBPO+UDUC) and sac (model-free SAC), 1 seed, the CPU-sized "
+    "zoo entry (UDUC/WalkerStand-v0@cpu: 2x256 SAC nets, 1 update per step) trained for 1e4 steps, 5 values "
+    "per parameter (linspace over Table 1's test ranges) and 5 episodes per value. --config paper is the paper's protocol: "
+    "20 values, 100 episodes, 5 seeds, nll l2 fdiv uduc, Table 4 hyperparameters (needs a GPU or a cluster: "
+    "--backend ray). Explicit options override the preset. Re-running with the same --out resumes."
+)
+
+
+def _parse_hyperparams(items: Sequence[str]) -> dict[str, Any]:
+    import yaml
+
+    out: dict[str, Any] = {}
+    for item in items:
+        key, sep, value = item.partition("=")
+        if not sep or not key:
+            raise ValueError(f"--hyperparams expects key=value items, got {item!r}")
+        out[key.strip()] = yaml.safe_load(value)
+    return out
+
+
+def build_parser() -> argparse.ArgumentParser:
+    """The argument parser of ``python -m sb3_uduc eval``.
+
+    :return: the parser
+    """
+    from sb3_uduc.evaluation.backends import BACKENDS
+
+    p = argparse.ArgumentParser(
+        prog="python -m sb3_uduc eval",
+        description="Robustness sweep: train each algorithm on the nominal task, evaluate it on perturbed "
+        "tasks (Table 1 grids), report Robust-AUC. " + _DEFAULT_HELP,
+        formatter_class=argparse.ArgumentDefaultsHelpFormatter,
+    )
+    what = p.add_argument_group("what to run (unset = the --config preset's value)")
+    what.add_argument(
+        "--config", default="default", help="preset: default, paper, tiny, or a .yml of SweepConfig fields"
+    )
+    what.add_argument(
+        "--task",
+        default=None,
+        help="task alias, name or base ID (walker_stand, walker_walk, humanoid_walk, cartpole_balance)",
+    )
+    what.add_argument("--algos", nargs="+", default=None, help="algorithms: nll l2 fdiv uduc sac")
+    what.add_argument(
+        "--seeds",
+        type=int,
+        default=None,
+        help="number of training seeds (seeds seed_offset..seed_offset+N-1)",
+    )
+    what.add_argument("--seed-offset", type=int, default=0, help="first training seed")
+    what.add_argument(
+        "--episodes", type=int, default=None, help="evaluation episodes per (model, parameter value)"
+    )
+    what.add_argument(
+        "--grid-points", type=int, default=None, help="values per parameter (20 = the paper's grid)"
+    )
+    what.add_argument(
+        "--params", nargs="+", default=None, help="perturbed parameters (full or short names; default all)"
+    )
+    what.add_argument(
+        "--timesteps", type=int, default=None, help="training steps (default: the zoo entry's n_timesteps)"
+    )
+    what.add_argument(
+        "--variant", default=None, help="zoo config variant (cpu, paper, ...); default: the preset's"
+    )
+    what.add_argument(
+        "--hyperparams",
+        nargs="+",
+        default=(),
+        metavar="KEY=VALUE",
+        help="override zoo hyperparameters (YAML values), e.g. learning_starts=500",
+    )
+    what.add_argument("--eval-seed", type=int, default=None, help="base of the evaluation seeds")
+    what.add_argument(
+        "--range-convention",
+        default=None,
+        choices=("paper", "rwrl"),
+        help="test ranges of humanoid friction/damping",
+    )
+    own = p.add_argument_group("evaluate your own model instead of training")
+    own.add_argument("--model", default=None, help="path of a saved SAC / SACWithModel .zip")
+    own.add_argument(
+        "--env", default=None, help="the environment the model was trained on (e.g. UDUC/WalkerStand-v0)"
+    )
+    own.add_argument("--model-class", default="auto", help="'auto' (read from the zip) or module:Class")
+    run = p.add_argument_group("how to run")
+    run.add_argument(
+        "--out",
+        default=None,
+        help="results folder (default: results/eval/<task>-<config>-<hash of the settings>)",
+    )
+    run.add_argument(
+        "--backend", default="local", choices=BACKENDS, help="local process pool, Ray tasks, or in-process"
+    )
+    run.add_argument(
+        "--workers", type=int, default=2, help="cells run at the same time (one torch thread each)"
+    )
+    run.add_argument("--ray-address", default=None, help="existing Ray cluster (default: start a local one)")
+    run.add_argument("--max-cells", type=int, default=None, help="stop after N cells (resume drills)")
+    run.add_argument("--no-progress", action="store_true", help="no progress bars")
+    run.add_argument(
+        "--list", action="store_true", help="list tasks, parameters, algorithms and presets, then exit"
+    )
+    return p
+
+
+def _list(console: Any) -> None:
+    from rich.table import Table
+
+    from sb3_uduc.envs import TASKS
+    from sb3_uduc.evaluation.algorithms import ALGORITHMS
+    from sb3_uduc.evaluation.sweep import PRESETS
+
+    t = Table(title="tasks (--task) and perturbed parameters (--params; Table 1)")
+    for col in ("task", "parameter", "short", "nominal", "test range"):
+        t.add_column(col, no_wrap=True)
+    for spec in TASKS.values():
+        for p in spec.params.values():
+            t.add_row(
+                spec.alias, p.name, p.short, f"{p.nominal:g}", f"{p.test_range[0]:g}..{p.test_range[1]:g}"
+            )
+    console.print(t)
+    a = Table(title="algorithms")
+    a.add_column("name")
+    a.add_column("label")
+    a.add_column("class")
+    for algo in ALGORITHMS.values():
+        a.add_row(algo.name, algo.label, algo.class_path)
+    console.print(a)
+    console.print(
+        "presets (--config): " + "; ".join(f"{k}: {json.dumps(v, default=str)}" for k, v in PRESETS.items())
+    )
+
+
+def _default_out(cfg: Any, fingerprint: dict[str, Any]) -> Path:
+    from sb3_uduc.envs import get_task
+
+    digest = hashlib.sha256(json.dumps(fingerprint, sort_keys=True).encode()).hexdigest()[:8]
+    return Path("results") / "eval" / f"{get_task(cfg.task).alias}-{Path(str(cfg.preset)).stem}-{digest}"
+
+
+def main(argv: Sequence[str] | None = None) -> int:
+    """Run the sweep from the command line.
+
+    :param argv: arguments without the program name (default: ``sys.argv[1:]``)
+    :return: 0 when every cell finished, 1 when some failed or the sweep stopped early, 2 for bad input
+    """
+    from rich.console import Console
+
+    args = build_parser().parse_args(list(sys.argv[1:] if argv is None else argv))
+    console = Console()
+    if args.list:
+        _list(console)
+        return 0
+    from sb3_uduc.evaluation.algorithms import UnknownAlgorithmError
+    from sb3_uduc.evaluation.sweep import (
+        SweepLockedError,
+        SweepMismatchError,
+        UnknownPresetError,
+        make_config,
+        make_plan,
+        robust_auc_rich_table,
+        run_sweep,
+        sweep_fingerprint,
+    )
+
+    try:
+        if args.model is not None and args.env is None:
+            raise ValueError("--model needs --env (the environment it was trained on)")
+        if args.env is not None and args.model is None:
+            raise ValueError("--env is for --model; to train on a task use --task")
+        seeds = None if args.seeds is None else tuple(range(args.seed_offset, args.seed_offset + args.seeds))
+        cfg = make_config(
+            args.config,
+            task=args.task if args.env is None else args.env,
+            algos=args.algos,
+            seeds=seeds if args.model is None else (0,),
+            episodes=args.episodes,
+            grid_points=args.grid_points,
+            params=args.params,
+            timesteps=args.timesteps,
+            zoo_variant=args.variant,
+            hyperparams=_parse_hyperparams(args.hyperparams) if args.hyperparams else None,
+            eval_seed=args.eval_seed,
+            range_convention=args.range_convention,
+            model_path=args.model,
+            model_class=args.model_class if args.model else None,
+            env_id=args.env,
+        )
+        out = Path(args.out) if args.out else _default_out(cfg, sweep_fingerprint(make_plan(cfg)))
+        if args.workers < 1:
+            raise ValueError(f"--workers must be >= 1, got {args.workers}")
+    except (ValueError, UnknownAlgorithmError, UnknownPresetError, FileNotFoundError) as exc:
+        console.print(f"[red]error:[/red] {exc}")
+        return 2
+
+    what = "your model" if cfg.model_path else f"algos {' '.join(cfg.algos)}, seeds {list(cfg.seeds)}"
+    console.print(
+        f"[bold]eval sweep[/bold] {cfg.task}: {what}; {cfg.grid_points} values x "
+        f"{len(cfg.params) or 'all'} parameter(s), {cfg.episodes} episodes; backend {args.backend} "
+        f"({args.workers} workers); results in {out}"
+    )
+    start = time.perf_counter()
+    try:
+        result = run_sweep(
+            cfg,
+            out,
+            backend=args.backend,
+            workers=args.workers,
+            ray_address=args.ray_address,
+            max_cells=args.max_cells,
+            progress=not args.no_progress,
+            console=console,
+        )
+    except (SweepMismatchError, SweepLockedError, ImportError) as exc:
+        console.print(f"[red]error:[/red] {exc}")
+        return 2
+    console.print(robust_auc_rich_table(result.auc, result.labels, result.params))
+    console.print(
+        f"{result.n_done}/{result.n_cells} cells finished ({result.n_ran} in this run), "
+        f"wall time {time.perf_counter() - start:.0f} s. Files: {out}/summary.csv, robust_auc.csv, curves.png, cells.jsonl"
+    )
+    if result.failed:
+        console.print(
+            f"[red]{len(result.failed)} cell(s) failed; rerun the same command to retry them:[/red]"
+        )
+        for key, msg in result.failed[:10]:
+            console.print(f"  {key}: {msg}")
+    if not result.complete:
+        console.print(f"[yellow]sweep incomplete: rerun with --out {out} to resume[/yellow]")
+        return 1
+    return 0

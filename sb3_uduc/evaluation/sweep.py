@@ -1,0 +1,702 @@
+"""The robustness sweep (paper Sections 4.1-4.2): train on the nominal task, test on perturbed ones, Robust-AUC.
+
+A sweep is a set of **cells** (see :mod:`sb3_uduc.evaluation.cells`):
+
+* training cells ``(algo, seed)``: train one model on the nominal task (zoo config), save ``models/<algo>-seed<seed>.zip``;
+* evaluation cells ``(algo, seed, param, value)``: ``episodes`` deterministic episodes on the perturbed ID.
+
+The driver (:func:`run_sweep`) submits every cell whose inputs exist to a backend (``local`` process pool,
+``ray`` or ``serial``), appends one JSON line per finished cell to ``cells.jsonl``, and finally writes
+``summary.csv``, ``robust_auc.csv`` and ``curves.png``. Run again on the same folder, it skips every cell that
+has a row, so an interrupted sweep resumes where it stopped and ends with the same files as an uninterrupted one
+(every cell has its own seeds; tables are sorted and formatted with fixed decimals).
+
+Presets (:data:`PRESETS`) are the named configurations of ``--config``: ``default`` (the small sweep of
+``make eval``), ``paper`` (the paper's protocol) and ``tiny`` (a smoke test in seconds).
+"""
+
+from __future__ import annotations
+
+import contextlib
+import hashlib
+import json
+import math
+import time
+from collections.abc import Iterator, Mapping, Sequence
+from dataclasses import asdict, dataclass, field, replace
+from pathlib import Path
+from typing import Any
+
+from sb3_uduc.envs import TaskSpec, canonical_value, format_env_id, get_task, parse_env_id
+from sb3_uduc.evaluation.aggregate import (
+    AUC_FIELDS,
+    SUMMARY_FIELDS,
+    aggregate,
+    atomic_write_text,
+    format_csv,
+)
+from sb3_uduc.evaluation.algorithms import get_algorithm, resolve_hyperparams, validate_algorithms
+from sb3_uduc.evaluation.backends import make_backend
+from sb3_uduc.evaluation.cells import CellStore, atomic_write_bytes, cell_key, eval_seed
+
+__all__ = [
+    "PRESETS",
+    "USER_MODEL",
+    "SweepConfig",
+    "SweepLockedError",
+    "SweepMismatchError",
+    "SweepPlan",
+    "SweepResult",
+    "UnknownPresetError",
+    "make_config",
+    "make_plan",
+    "robust_auc_rich_table",
+    "run_sweep",
+    "sweep_fingerprint",
+    "write_outputs",
+]
+
+#: name of the pseudo-algorithm of a user-supplied model (``--model``)
+USER_MODEL = "model"
+
+
+class UnknownPresetError(KeyError):
+    """A ``--config`` name that is neither a preset nor a YAML file (the message lists the presets)."""
+
+    def __str__(self) -> str:
+        return str(self.args[0]) if self.args else ""
+
+
+class SweepMismatchError(ValueError):
+    """The results folder holds a sweep whose cells were computed with different settings."""
+
+
+@dataclass(frozen=True)
+class SweepConfig:
+    """Everything that defines a sweep's cells.
+
+    :param task: task name, alias or base ID (``walker_stand``, ``UDUC/WalkerStand-v0``)
+    :param algos: algorithm registry names (:data:`sb3_uduc.evaluation.algorithms.ALGORITHMS`)
+    :param seeds: training seeds (one training cell per algorithm and seed)
+    :param episodes: evaluation episodes per evaluation cell
+    :param grid_points: values per parameter: ``np.linspace(lo, hi, grid_points)`` over Table 1's test range
+        (20 = the paper's grid)
+    :param params: perturbed parameters (full or short names); empty = all of the task's
+    :param timesteps: training steps per training cell; ``None`` = the zoo config's ``n_timesteps``
+    :param zoo_variant: zoo config variant (``None`` = the CPU-sized default entry, ``"paper"`` = Table 4)
+    :param hyperparams: constructor keyword arguments overriding the zoo config (all algorithms)
+    :param eval_seed: base of the per-cell evaluation seeds
+    :param range_convention: test-range convention of :meth:`sb3_uduc.envs.ParamSpec.test_grid`
+    :param model_path: evaluate this saved model instead of training (then ``algos``/``seeds`` are ignored)
+    :param model_class: class of ``model_path``: ``"auto"`` or ``"module:Class"``
+    :param env_id: training environment of ``model_path`` (default: the task's base ID)
+    :param preset: name of the preset it started from (informational)
+    """
+
+    task: str = "walker_stand"
+    algos: tuple[str, ...] = ("nll", "uduc", "sac")
+    seeds: tuple[int, ...] = (0,)
+    episodes: int = 3
+    grid_points: int = 5
+    params: tuple[str, ...] = ()
+    timesteps: int | None = None
+    zoo_variant: str | None = None
+    hyperparams: Mapping[str, Any] = field(default_factory=dict)
+    eval_seed: int = 0
+    range_convention: str = "paper"
+    model_path: str | None = None
+    model_class: str = "auto"
+    env_id: str | None = None
+    preset: str = "custom"
+
+    def to_dict(self) -> dict[str, Any]:
+        """JSON-serializable form.
+
+        :return: the fields as a dict (tuples as lists)
+        """
+        d = asdict(self)
+        d["hyperparams"] = dict(self.hyperparams)
+        return json.loads(json.dumps(d))
+
+
+#: ``--config`` presets. ``default`` is ``make eval``'s sweep (about 15 minutes on 2 cores); ``paper`` is the
+#: paper's protocol (Table 1 grid of 20 values, 100 episodes, 5 seeds, Table 4 hyperparameters);
+#: ``tiny`` is a seconds-long smoke test on the cart-pole.
+PRESETS: dict[str, dict[str, Any]] = {
+    "default": {
+        "task": "walker_stand",
+        "algos": ("nll", "uduc", "sac"),
+        "seeds": (0,),
+        "episodes": 5,
+        "grid_points": 5,
+        "zoo_variant": "cpu",
+        "timesteps": 10000,
+    },
+    "paper": {
+        "task": "walker_stand",
+        "algos": ("nll", "l2", "fdiv", "uduc"),
+        "seeds": (0, 1, 2, 3, 4),
+        "episodes": 100,
+        "grid_points": 20,
+        "zoo_variant": "paper",
+    },
+    "tiny": {
+        "task": "cartpole_balance",
+        "algos": ("sac",),
+        "seeds": (0, 1),
+        "episodes": 2,
+        "grid_points": 2,
+        "timesteps": 200,
+        "hyperparams": {"learning_starts": 50, "batch_size": 32, "policy_kwargs": {"net_arch": [16, 16]}},
+    },
+}
+
+
+def _load_preset(name: str) -> dict[str, Any]:
+    if name in PRESETS:
+        return dict(PRESETS[name])
+    path = Path(name)
+    if path.suffix in (".yml", ".yaml") and path.is_file():
+        import yaml
+
+        data = yaml.safe_load(path.read_text()) or {}
+        if not isinstance(data, dict):
+            raise ValueError(f"{path}: a sweep config must be a mapping of SweepConfig fields")
+        base = dict(PRESETS[data.pop("base", "default")])
+        base.update(data)
+        return base
+    raise UnknownPresetError(
+        f"unknown sweep config {name!r}; valid configs: {', '.join(PRESETS)} (or a path to a .yml file)"
+    )
+
+
+def make_config(preset: str = "default", **overrides: Any) -> SweepConfig:
+    """Build and validate a sweep configuration from a preset plus explicit settings.
+
+    :param preset: a :data:`PRESETS` name or a YAML file of :class:`SweepConfig` fields (optionally
+        ``base: <preset>``)
+    :param overrides: :class:`SweepConfig` fields; ``None`` values are ignored (= keep the preset's)
+    :return: the validated configuration
+    :raises UnknownPresetError: unknown preset
+    :raises ValueError: unknown task/parameter (:class:`sb3_uduc.envs.EnvSpecError`), bad counts
+    :raises sb3_uduc.evaluation.algorithms.UnknownAlgorithmError: unknown algorithm
+    """
+    values = _load_preset(preset)
+    values.update({k: v for k, v in overrides.items() if v is not None})
+    valid = set(SweepConfig.__dataclass_fields__)
+    unknown = sorted(set(values) - valid)
+    if unknown:
+        raise ValueError(f"unknown sweep setting(s) {unknown}; valid: {', '.join(sorted(valid))}")
+    if isinstance(values.get("seeds"), int):
+        values["seeds"] = tuple(range(int(values["seeds"])))
+    for key in ("algos", "seeds", "params"):
+        if key in values:
+            values[key] = tuple(values[key])
+    values.setdefault("preset", str(preset))
+    cfg = SweepConfig(**values)
+    task = _training_task(cfg)
+    params = tuple(task.param(p).name for p in cfg.params) if cfg.params else ()
+    algos = cfg.algos if cfg.model_path else tuple(validate_algorithms(cfg.algos))
+    if cfg.episodes < 1:
+        raise ValueError(f"episodes must be >= 1, got {cfg.episodes}")
+    if cfg.grid_points < 2:
+        raise ValueError(f"grid_points must be >= 2 (Robust-AUC needs two values), got {cfg.grid_points}")
+    if not cfg.seeds and not cfg.model_path:
+        raise ValueError("at least one seed is needed")
+    if cfg.timesteps is not None and cfg.timesteps < 1:
+        raise ValueError(f"timesteps must be >= 1, got {cfg.timesteps}")
+    if cfg.model_path and not Path(cfg.model_path).is_file():
+        raise FileNotFoundError(f"--model {cfg.model_path!r}: no such file")
+    return replace(cfg, task=task.name, params=params, algos=algos, seeds=tuple(int(s) for s in cfg.seeds))
+
+
+def _training_task(cfg: SweepConfig) -> TaskSpec:
+    if cfg.env_id:
+        return parse_env_id(cfg.env_id)[0]
+    try:
+        return get_task(cfg.task)
+    except ValueError:
+        return parse_env_id(cfg.task)[0]
+
+
+@dataclass
+class SweepPlan:
+    """The cells of a sweep, before anything runs.
+
+    :param config: the configuration
+    :param task: the task spec
+    :param nominal_env_id: training environment ID
+    :param nominal: parameter -> training value (dashed lines)
+    :param grid: parameter -> tested values (canonical, as in the env IDs)
+    :param algos: algorithms (or ``["model"]`` for a user model)
+    :param train: training payloads by cell key (empty for a user model)
+    :param evals: evaluation payloads by cell key
+    :param labels: algorithm -> legend label
+    """
+
+    config: SweepConfig
+    task: TaskSpec
+    nominal_env_id: str
+    nominal: dict[str, float]
+    grid: dict[str, list[float]]
+    algos: list[str]
+    train: dict[str, dict[str, Any]]
+    evals: dict[str, dict[str, Any]]
+    labels: dict[str, str]
+
+    @property
+    def params(self) -> list[str]:
+        """The perturbed parameters, in the task's order."""
+        return list(self.grid)
+
+
+def _sha256_file(path: Path) -> str:
+    h = hashlib.sha256()
+    with open(path, "rb") as fh:
+        for chunk in iter(lambda: fh.read(1 << 20), b""):
+            h.update(chunk)
+    return h.hexdigest()
+
+
+def make_plan(config: SweepConfig) -> SweepPlan:
+    """Expand a configuration into its training and evaluation cells (resolving the zoo hyperparameters).
+
+    :param config: a configuration from :func:`make_config`
+    :return: the plan
+    """
+    task = _training_task(config)
+    nominal_env_id = config.env_id or task.base_id
+    base_params = parse_env_id(nominal_env_id)[1] if config.env_id else {}
+    nominal = {name: base_params.get(name, p.nominal) for name, p in task.params.items()}
+    params = list(config.params) or list(task.params)
+    params = [p for p in task.params if p in params]  # task order
+    grid: dict[str, list[float]] = {}
+    for name in params:
+        raw = task.params[name].test_grid(n=config.grid_points, convention=config.range_convention)
+        grid[name] = sorted({canonical_value(float(v)) for v in raw})
+    train: dict[str, dict[str, Any]] = {}
+    evals: dict[str, dict[str, Any]] = {}
+    labels: dict[str, str] = {}
+    if config.model_path:
+        algos = [USER_MODEL]
+        labels[USER_MODEL] = Path(config.model_path).stem
+        sources = {(USER_MODEL, 0): (config.model_class, str(Path(config.model_path).resolve()))}
+    else:
+        algos = list(config.algos)
+        sources = {}
+        for algo in algos:
+            spec = get_algorithm(algo)
+            labels[algo] = spec.label
+            kwargs, n_timesteps = resolve_hyperparams(
+                algo, nominal_env_id, config.zoo_variant, config.hyperparams, config.timesteps
+            )
+            for seed in config.seeds:
+                rel = f"models/{algo}-seed{seed}.zip"
+                payload = {
+                    "kind": "train",
+                    "algo": algo,
+                    "seed": seed,
+                    "env_id": nominal_env_id,
+                    "class_path": spec.class_path,
+                    "kwargs": kwargs,
+                    "timesteps": n_timesteps,
+                    "model_relpath": rel,
+                }
+                train[cell_key(payload)] = payload
+                sources[(algo, seed)] = (spec.class_path, rel)
+    param_index = {name: i for i, name in enumerate(task.params)}
+    for (algo, seed), (class_path, model_ref) in sources.items():
+        for name, values in grid.items():
+            for j, value in enumerate(values):
+                env_id = format_env_id(task, {**base_params, name: value})
+                payload = {
+                    "kind": "eval",
+                    "algo": algo,
+                    "seed": seed,
+                    "param": name,
+                    "value": value,
+                    "env_id": env_id,
+                    "class_path": class_path,
+                    "model_relpath": model_ref,
+                    "episodes": config.episodes,
+                    "eval_seed": eval_seed(config.eval_seed, seed, param_index[name], j),
+                }
+                evals[cell_key(payload)] = payload
+    return SweepPlan(config, task, nominal_env_id, nominal, grid, algos, train, evals, labels)
+
+
+def sweep_fingerprint(plan: SweepPlan) -> dict[str, Any]:
+    """Settings that change the content of cells (algorithms, seeds and parameters may be added later).
+
+    A results folder records it in ``sweep.json``; resuming with a different fingerprint is refused.
+
+    :param plan: the sweep plan
+    :return: JSON-serializable settings
+    """
+    cfg = plan.config
+    fp: dict[str, Any] = {
+        "task": plan.task.name,
+        "env_id": plan.nominal_env_id,
+        "episodes": cfg.episodes,
+        "grid_points": cfg.grid_points,
+        "range_convention": cfg.range_convention,
+        "eval_seed": cfg.eval_seed,
+        "zoo_variant": cfg.zoo_variant,
+        "timesteps": cfg.timesteps,
+        "hyperparams": dict(cfg.hyperparams),
+    }
+    if cfg.model_path:
+        fp["model_sha256"] = _sha256_file(Path(cfg.model_path))
+    return json.loads(json.dumps(fp))
+
+
+def _check_folder(out: Path, plan: SweepPlan, store: CellStore) -> None:
+    meta_path = out / "sweep.json"
+    fp = sweep_fingerprint(plan)
+    if meta_path.exists():
+        old = json.loads(meta_path.read_text()).get("fingerprint", {})
+        diff = sorted(k for k in set(old) | set(fp) if old.get(k) != fp.get(k))
+        if diff:
+            details = "; ".join(f"{k}: folder has {old.get(k)!r}, now {fp.get(k)!r}" for k in diff)
+            raise SweepMismatchError(
+                f"{out} holds a sweep with different settings ({details}); "
+                "use a new --out folder, or the same settings to resume"
+            )
+    for key, payload in plan.train.items():
+        row = store.rows.get(key)
+        if row is None:
+            continue
+        if row["kwargs"] != payload["kwargs"] or row["timesteps"] != payload["timesteps"]:
+            raise SweepMismatchError(
+                f"{out}: training cell {key} was trained with other hyperparameters "
+                f"(timesteps {row['timesteps']} vs {payload['timesteps']}; kwargs {row['kwargs']} vs "
+                f"{payload['kwargs']}); the zoo config changed? Use a new --out folder"
+            )
+        if not (out / row["model"]).is_file():
+            raise SweepMismatchError(
+                f"{out}: training cell {key} is recorded as finished but {row['model']} is missing; "
+                "restore it or delete its line from cells.jsonl"
+            )
+    meta = {"fingerprint": fp, "config": plan.config.to_dict()}
+    atomic_write_text(meta_path, json.dumps(meta, indent=2, sort_keys=True) + "\n")
+
+
+class SweepLockedError(RuntimeError):
+    """Another sweep process is running in the same results folder."""
+
+
+@contextlib.contextmanager
+def _folder_lock(out: Path) -> Iterator[None]:
+    """Hold an exclusive ``flock`` on ``out/.lock`` (released by the OS if the process dies)."""
+    try:
+        import fcntl
+    except ImportError:  # pragma: no cover - not POSIX: no protection against two drivers
+        yield
+        return
+    with open(out / ".lock", "w") as fh:
+        try:
+            fcntl.flock(fh, fcntl.LOCK_EX | fcntl.LOCK_NB)
+        except BlockingIOError:
+            raise SweepLockedError(
+                f"another sweep is running in {out}; wait for it or use another --out"
+            ) from None
+        try:
+            yield
+        finally:
+            fcntl.flock(fh, fcntl.LOCK_UN)
+
+
+@dataclass
+class SweepResult:
+    """What :func:`run_sweep` did.
+
+    :param out: results folder
+    :param summary: summary rows (``summary.csv``)
+    :param auc: Robust-AUC rows (``robust_auc.csv``)
+    :param labels: algorithm -> legend label
+    :param params: perturbed parameters
+    :param n_cells: cells of the sweep
+    :param n_done: cells finished (before and during this run)
+    :param n_ran: cells run in this call
+    :param failed: ``(cell key, error message)`` of cells that raised (rerun to retry)
+    :param interrupted: stopped early (``max_cells`` or Ctrl-C)
+    :param wall_s: duration of this call
+    """
+
+    out: Path
+    summary: list[dict[str, Any]]
+    auc: list[dict[str, Any]]
+    labels: dict[str, str]
+    params: list[str]
+    n_cells: int
+    n_done: int
+    n_ran: int
+    failed: list[tuple[str, str]]
+    interrupted: bool
+    wall_s: float
+
+    @property
+    def complete(self) -> bool:
+        """Whether every cell of the sweep has finished."""
+        return self.n_done == self.n_cells
+
+
+def write_outputs(
+    plan: SweepPlan, store: CellStore, out: Path
+) -> tuple[list[dict[str, Any]], list[dict[str, Any]]]:
+    """Write ``summary.csv``, ``robust_auc.csv`` and ``curves.png`` from the finished evaluation cells.
+
+    Only the cells of ``plan`` are used (a folder may hold more, from a larger earlier sweep).
+
+    :param plan: the sweep plan
+    :param store: the finished cells
+    :param out: results folder
+    :return: ``(summary rows, robust-AUC rows)``
+    """
+    from sb3_uduc.evaluation.plots import plot_testing_curves
+
+    rows = [store.rows[k] for k in sorted(plan.evals) if k in store]
+    summary, auc = aggregate(
+        rows, plan.task.max_episode_reward, plan.grid, algo_order=plan.algos, param_order=plan.params
+    )
+    atomic_write_text(out / "summary.csv", format_csv(summary, SUMMARY_FIELDS))
+    atomic_write_text(out / "robust_auc.csv", format_csv(auc, AUC_FIELDS))
+    if summary:
+        plot_testing_curves(
+            summary,
+            auc,
+            out / "curves.png",
+            nominal={p: plan.nominal[p] for p in plan.params},
+            labels=plan.labels,
+            title=f"{plan.task.name}: testing curves (median, 25-75%)",
+            max_reward=plan.task.max_episode_reward,
+            param_order=plan.params,
+            algo_order=plan.algos,
+        )
+    return summary, auc
+
+
+def robust_auc_rich_table(
+    auc: Sequence[Mapping[str, Any]], labels: Mapping[str, str], params: Sequence[str]
+) -> Any:
+    """Robust-AUC per algorithm x parameter as a ``rich`` table (best per column in bold).
+
+    Each cell shows the Robust-AUC of the median curve and, with more than one seed, ``± std`` over seeds.
+
+    :param auc: Robust-AUC rows
+    :param labels: algorithm -> label
+    :param params: column order
+    :return: a :class:`rich.table.Table`
+    """
+    from rich.table import Table
+
+    table = Table(title="Robust-AUC (median curve; ± std over seeds)")
+    table.add_column("algorithm")
+    for p in params:
+        table.add_column(p, justify="right")
+    table.add_column("mean", justify="right")
+    algos = list(dict.fromkeys(r["algo"] for r in auc))
+    by = {(r["algo"], r["param"]): r for r in auc}
+    best = {}
+    for p in params:
+        vals = [
+            by[(a, p)]["robust_auc"]
+            for a in algos
+            if (a, p) in by and not math.isnan(by[(a, p)]["robust_auc"])
+        ]
+        best[p] = max(vals) if vals else None
+    for a in algos:
+        cells, vals = [], []
+        for p in params:
+            r = by.get((a, p))
+            if r is None or math.isnan(r["robust_auc"]):
+                cells.append("-")
+                continue
+            text = f"{r['robust_auc']:.3f}"
+            if r["n_seeds"] > 1:
+                text += f" ± {r['seed_std']:.3f}"
+            if not r["complete"]:
+                text += " (partial)"
+            cells.append(f"[bold]{text}[/bold]" if r["robust_auc"] == best[p] else text)
+            vals.append(r["robust_auc"])
+        mean = f"{sum(vals) / len(vals):.3f}" if vals else "-"
+        table.add_row(labels.get(a, a), *cells, mean)
+    return table
+
+
+def run_sweep(
+    config: SweepConfig,
+    out: str | Path,
+    backend: str = "local",
+    workers: int = 2,
+    ray_address: str | None = None,
+    max_cells: int | None = None,
+    progress: bool = True,
+    console: Any = None,
+) -> SweepResult:
+    """Run (or resume) a sweep into ``out``.
+
+    :param config: the configuration (:func:`make_config`)
+    :param out: results folder (created; reuse it to resume)
+    :param backend: ``"local"`` (spawn process pool), ``"ray"`` or ``"serial"`` (in-process)
+    :param workers: cells run at the same time (local pool size / local Ray CPUs)
+    :param ray_address: address of an existing Ray cluster (``ray`` backend)
+    :param max_cells: stop after this many cells have finished in this call (resume drills, tests)
+    :param progress: show a rich progress display
+    :param console: a :class:`rich.console.Console` (default: a new one)
+    :return: what happened; the tables are also in ``out``
+    """
+    from rich.console import Console
+
+    start = time.perf_counter()
+    console = console or Console()
+    out = Path(out).resolve()
+    out.mkdir(parents=True, exist_ok=True)
+    plan = make_plan(config)
+    with _folder_lock(out):
+        for stale in out.glob("models/.*.tmp"):  # a model write cut by a kill
+            stale.unlink()
+        return _run_locked(plan, out, backend, workers, ray_address, max_cells, progress, console, start)
+
+
+def _run_locked(
+    plan: SweepPlan,
+    out: Path,
+    backend: str,
+    workers: int,
+    ray_address: str | None,
+    max_cells: int | None,
+    progress: bool,
+    console: Any,
+    start: float,
+) -> SweepResult:
+    from rich.progress import BarColumn, MofNCompleteColumn, Progress, TextColumn, TimeElapsedColumn
+
+    config = plan.config
+    store = CellStore(out / "cells.jsonl")
+    if store.repaired:
+        console.print(f"[yellow]{out / 'cells.jsonl'}: dropped a torn last line (interrupted write)[/yellow]")
+    _check_folder(out, plan, store)
+
+    todo_train = [k for k in plan.train if k not in store]
+    todo_eval = [k for k in plan.evals if k not in store]
+    n_cells = len(plan.train) + len(plan.evals)
+    failed: list[tuple[str, str]] = []
+    interrupted = False
+    n_ran = 0
+    if todo_train or todo_eval:
+        engine = make_backend(backend, workers, ray_address)
+        handles: dict[tuple[str, int], Any] = {}  # (algo, seed) -> model handle for remote workers
+
+        def model_source(algo: str, seed: int, rel: str) -> tuple[str, Any]:
+            """Absolute model path + cache key, and the handle for remote backends."""
+            if algo == USER_MODEL:
+                path = Path(rel)
+                key = plan_fp.get("model_sha256", str(path))
+            else:
+                path = out / rel
+                key = store.rows[f"train/{algo}/{seed}"].get("model_sha256", str(path))
+            if engine.return_bytes and (algo, seed) not in handles:
+                handles[(algo, seed)] = engine.put_model(path.read_bytes())
+            return str(path), (key, handles.get((algo, seed)))
+
+        plan_fp = sweep_fingerprint(plan) if config.model_path else {}
+
+        def submit_eval(key: str) -> None:
+            payload = dict(plan.evals[key])
+            path, (mkey, handle) = model_source(payload["algo"], payload["seed"], payload["model_relpath"])
+            payload.update(model_path=path, model_key=mkey)
+            engine.submit(key, payload, handle)
+
+        def train_done(algo: str, seed: int) -> bool:
+            return algo == USER_MODEL or f"train/{algo}/{seed}" in store
+
+        blocked: list[str] = []
+        progress_ctx = Progress(
+            TextColumn("{task.description}"),
+            BarColumn(),
+            MofNCompleteColumn(),
+            TimeElapsedColumn(),
+            console=console,
+            disable=not progress,
+            transient=False,
+        )
+        try:
+            with progress_ctx as bar:
+                bar_train = bar.add_task(
+                    "training cells", total=len(plan.train), completed=len(plan.train) - len(todo_train)
+                )
+                bar_eval = bar.add_task(
+                    "evaluation cells", total=len(plan.evals), completed=len(plan.evals) - len(todo_eval)
+                )
+                for key in todo_train:
+                    payload = dict(plan.train[key])
+                    payload.update(
+                        model_path=str(out / payload["model_relpath"]), return_bytes=engine.return_bytes
+                    )
+                    engine.submit(key, payload)
+                for key in todo_eval:
+                    p = plan.evals[key]
+                    if train_done(p["algo"], p["seed"]):
+                        submit_eval(key)
+                    else:
+                        blocked.append(key)
+                while engine.pending():
+                    for key, row, error in engine.wait():
+                        if error is not None or row is None:
+                            failed.append((key, f"{type(error).__name__}: {error}"))
+                            console.print(f"[red]cell {key} failed: {type(error).__name__}: {error}[/red]")
+                            continue
+                        if row["kind"] == "train":
+                            data = row.pop("model_bytes", None)
+                            if data is not None:
+                                atomic_write_bytes(out / row["model"], data)
+                                handles[(row["algo"], row["seed"])] = engine.put_model(data)
+                            store.append(row)
+                            bar.advance(bar_train)
+                            last = row["last_train_reward"]
+                            console.print(
+                                f"trained {key} in {row['wall_s']:.0f} s (last training episode reward "
+                                f"{'-' if last is None else format(last, '.1f')})"
+                            )
+                            ready = [
+                                k
+                                for k in blocked
+                                if plan.evals[k]["algo"] == row["algo"]
+                                and plan.evals[k]["seed"] == row["seed"]
+                            ]
+                            blocked = [k for k in blocked if k not in ready]
+                            for k in ready:
+                                submit_eval(k)
+                        else:
+                            store.append(row)
+                            bar.advance(bar_eval)
+                        n_ran += 1
+                        if max_cells is not None and n_ran >= max_cells:
+                            interrupted = True
+                            break
+                    if interrupted:
+                        break
+        except KeyboardInterrupt:
+            interrupted = True
+            console.print(f"[yellow]interrupted: rerun with --out {out} to resume[/yellow]")
+        finally:
+            engine.shutdown(cancel=interrupted)
+        for key in blocked:
+            if not interrupted:
+                failed.append((key, "its training cell failed"))
+    summary, auc = write_outputs(plan, store, out)
+    n_done = sum(1 for k in (*plan.train, *plan.evals) if k in store)
+    return SweepResult(
+        out=out,
+        summary=summary,
+        auc=auc,
+        labels=plan.labels,
+        params=plan.params,
+        n_cells=n_cells,
+        n_done=n_done,
+        n_ran=n_ran,
+        failed=failed,
+        interrupted=interrupted,
+        wall_s=time.perf_counter() - start,
+    )

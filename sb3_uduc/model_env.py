@@ -1,0 +1,363 @@
+"""A gymnasium environment backed by a learned probabilistic ensemble (MBPO's "model env").
+
+:class:`ModelEnv` steps a whole batch of rollouts with one ensemble forward pass per step
+(:meth:`~sb3_uduc.dynamics.ProbabilisticEnsemble.predict` computes only the chosen member of each row,
+rows grouped by member), picks a random member per row at every step (trajectory sampling, paper
+Section 2), predicts next observation and reward, and ends rows through a termination function and a
+horizon. Rows whose prediction is not finite (NaN/inf) are cut and counted, never returned.
+
+Actions: the ensemble is trained on SB3's replay buffer, whose actions are scaled to ``[-1, 1]``; so the
+tensor API (:meth:`ModelEnv.step_tensors`, :meth:`ModelEnv.rollout`) takes SCALED actions, while the
+gymnasium API (:meth:`ModelEnv.step`) takes actions in the env's own units and scales them, like the real env.
+"""
+
+from __future__ import annotations
+
+from collections.abc import Callable
+from dataclasses import dataclass
+from typing import Any
+
+import gymnasium as gym
+import numpy as np
+import torch as th
+from gymnasium import spaces
+from gymnasium.vector.utils import batch_space
+
+__all__ = ["ModelEnv", "RolloutBatch"]
+
+#: ``fn(next_obs [N, obs_dim]) -> bool [N]`` (numpy or torch in, numpy or torch out).
+TerminationFn = Callable[[Any], Any]
+#: ``fn(next_obs [N, obs_dim]) -> float [N]`` (replaces the predicted reward when given).
+RewardFn = Callable[[Any], Any]
+#: ``fn(obs tensor [N, obs_dim]) -> scaled action tensor [N, act_dim]`` in ``[-1, 1]``.
+PolicyFn = Callable[[th.Tensor], th.Tensor]
+
+
+@dataclass
+class RolloutBatch:
+    """Valid transitions of a batched model rollout (numpy, ready for ``ModelReplayBuffer.add_batch``).
+
+    :param obs: ``[M, obs_dim]`` observations
+    :param actions: ``[M, act_dim]`` scaled actions
+    :param next_obs: ``[M, obs_dim]`` predicted next observations (all finite)
+    :param rewards: ``[M]`` predicted rewards (all finite)
+    :param dones: ``[M]`` 1.0 where the termination function fired
+    :param num_starts: number of start states
+    :param num_steps: steps actually taken (``<= horizon``; stops early once every row has ended)
+    :param num_nonfinite: rows cut because their prediction was NaN/inf
+    :param num_terminated: rows ended by the termination function
+    """
+
+    obs: np.ndarray
+    actions: np.ndarray
+    next_obs: np.ndarray
+    rewards: np.ndarray
+    dones: np.ndarray
+    num_starts: int
+    num_steps: int
+    num_nonfinite: int
+    num_terminated: int
+
+    def __len__(self) -> int:
+        return len(self.obs)
+
+    @property
+    def mean_length(self) -> float:
+        """Average number of valid steps per start state."""
+        return len(self.obs) / max(self.num_starts, 1)
+
+
+class ModelEnv(gym.Env[np.ndarray, np.ndarray]):
+    """Batched gymnasium env whose dynamics and reward come from a :class:`~sb3_uduc.dynamics.ProbabilisticEnsemble`.
+
+    With ``num_rollouts=None`` it is a plain single-rollout env (observations ``[obs_dim]``, float reward,
+    bool flags) that passes ``gymnasium.utils.env_checker.check_env``. With ``num_rollouts=N`` every call
+    handles ``N`` rows: observations ``[N, obs_dim]``, rewards/flags ``[N]``; a row that has ended stays
+    ended (frozen observation, reward 0, its flags stay set) until the next :meth:`reset`.
+
+    ``reset`` takes the start states as ``options={"start_states": array}`` (``[N, obs_dim]``, or
+    ``[obs_dim]`` for the single view); without them it samples rows of ``start_states`` given at
+    construction (e.g. observations of the real replay buffer).
+
+    A row whose prediction is NaN/inf ends with ``truncated=True``, keeps its last finite observation, gets
+    reward 0 and is counted in :attr:`num_nonfinite` (and ``info["nonfinite"]``).
+
+    :param ensemble: the trained ensemble (``predict(obs, actions, member_idx, use_target, deterministic,
+        generator) -> (next_obs, reward)``)
+    :param observation_space: the real env's observation space (``Box``)
+    :param action_space: the real env's action space (``Box``; actions are scaled from its bounds to ``[-1, 1]``)
+    :param num_rollouts: ``None`` for the single-rollout view, else the batch size ``N``
+    :param termination_fn: ``fn(next_obs) -> bool[N]`` (``None``: never terminates, e.g. walker/humanoid)
+    :param reward_fn: ``fn(next_obs) -> float[N]`` replacing the predicted reward (``None``: use the model's)
+    :param horizon: truncate after this many steps (``None``: never)
+    :param start_states: pool of start states ``[K, obs_dim]`` for ``reset()`` without options
+    :param use_target: predict with the target parameters (Algorithm 1 rolls out with ``theta_bar``)
+    :param deterministic: use the predicted mean instead of sampling
+    :param seed: seed of the torch generator (member choice and Gaussian noise) and of ``np_random``
+    """
+
+    metadata: dict[str, Any] = {"render_modes": []}
+
+    def __init__(
+        self,
+        ensemble: th.nn.Module,
+        observation_space: spaces.Box,
+        action_space: spaces.Box,
+        num_rollouts: int | None = None,
+        termination_fn: TerminationFn | None = None,
+        reward_fn: RewardFn | None = None,
+        horizon: int | None = None,
+        start_states: np.ndarray | None = None,
+        use_target: bool = True,
+        deterministic: bool = False,
+        seed: int | None = None,
+    ) -> None:
+        super().__init__()
+        if not isinstance(observation_space, spaces.Box) or len(observation_space.shape) != 1:
+            raise ValueError(f"ModelEnv needs a flat Box observation space, got {observation_space}")
+        if not isinstance(action_space, spaces.Box) or len(action_space.shape) != 1:
+            raise ValueError(f"ModelEnv needs a flat Box action space, got {action_space}")
+        if not (np.all(np.isfinite(action_space.low)) and np.all(np.isfinite(action_space.high))):
+            raise ValueError("ModelEnv needs a bounded action space (actions are scaled to [-1, 1])")
+        obs_dim, act_dim = int(observation_space.shape[0]), int(action_space.shape[0])
+        for name, want in (("obs_dim", obs_dim), ("act_dim", act_dim)):
+            have = getattr(ensemble, name, want)
+            if have != want:
+                raise ValueError(f"ensemble.{name}={have} does not match the spaces ({name}={want})")
+        if num_rollouts is not None and int(num_rollouts) < 1:
+            raise ValueError(f"num_rollouts must be None or >= 1, got {num_rollouts!r}")
+        if horizon is not None and int(horizon) < 1:
+            raise ValueError(f"horizon must be None or >= 1, got {horizon!r}")
+        self.ensemble = ensemble
+        self.single_observation_space = observation_space
+        self.single_action_space = action_space
+        self.num_rollouts = None if num_rollouts is None else int(num_rollouts)
+        if self.num_rollouts is None:
+            self.observation_space = observation_space
+            self.action_space = action_space
+        else:
+            self.observation_space = batch_space(observation_space, self.num_rollouts)  # type: ignore[assignment]
+            self.action_space = batch_space(action_space, self.num_rollouts)  # type: ignore[assignment]
+        self.obs_dim, self.act_dim = obs_dim, act_dim
+        self.termination_fn = termination_fn
+        self.reward_fn = reward_fn
+        self.horizon = None if horizon is None else int(horizon)
+        self.use_target = bool(use_target)
+        self.deterministic = bool(deterministic)
+        self.start_states = None if start_states is None else self._check_states(start_states, batched=True)
+        self._low = np.asarray(action_space.low, dtype=np.float32)
+        self._high = np.asarray(action_space.high, dtype=np.float32)
+        self.generator = th.Generator(device=self.device)
+        if seed is not None:
+            self.generator.manual_seed(int(seed))
+            self._np_random, self._np_random_seed = gym.utils.seeding.np_random(int(seed))
+        #: total rows cut because of non-finite predictions (since construction)
+        self.num_nonfinite = 0
+        self._obs: np.ndarray | None = None
+        self._done: np.ndarray | None = None
+        self._term = np.zeros(0, dtype=bool)
+        self._trunc = np.zeros(0, dtype=bool)
+        self._t = 0
+
+    # ------------------------------------------------------------------ helpers
+    @property
+    def device(self) -> th.device:
+        """Device of the ensemble."""
+        dev = getattr(self.ensemble, "device", None)
+        if dev is None:
+            dev = next(self.ensemble.parameters()).device
+        return th.device(dev)
+
+    def scale_action(self, action: np.ndarray) -> np.ndarray:
+        """Env units -> ``[-1, 1]`` (SB3's convention; not clipped).
+
+        :param action: ``[..., act_dim]`` actions within the action space's bounds
+        :return: scaled actions (float32)
+        """
+        return (
+            2.0 * (np.asarray(action, dtype=np.float32) - self._low) / (self._high - self._low) - 1.0
+        ).astype(np.float32)
+
+    def _check_states(self, states: Any, batched: bool) -> np.ndarray:
+        arr = np.asarray(states, dtype=self.single_observation_space.dtype)
+        if arr.ndim == 1 and not batched:
+            arr = arr[None]
+        if arr.ndim != 2 or arr.shape[1] != self.obs_dim:
+            raise ValueError(f"start states must have shape [N, {self.obs_dim}], got {arr.shape}")
+        if not np.all(np.isfinite(arr)):
+            raise ValueError("start states must be finite")
+        return arr
+
+    def _terminated(self, next_obs: th.Tensor) -> th.Tensor:
+        if self.termination_fn is None:
+            return th.zeros(next_obs.shape[0], dtype=th.bool, device=next_obs.device)
+        out = self.termination_fn(next_obs)
+        return th.as_tensor(
+            np.asarray(out) if not isinstance(out, th.Tensor) else out, device=next_obs.device
+        ).bool()
+
+    # ------------------------------------------------------------------ tensor API (the hot path)
+    @th.no_grad()
+    def step_tensors(
+        self, obs: th.Tensor, actions: th.Tensor
+    ) -> tuple[th.Tensor, th.Tensor, th.Tensor, th.Tensor]:
+        """One model step for a batch of rows: a random member per row, one grouped forward pass.
+
+        :param obs: ``[N, obs_dim]`` observations (on :attr:`device`)
+        :param actions: ``[N, act_dim]`` SCALED actions in ``[-1, 1]``
+        :return: ``(next_obs [N, obs_dim], reward [N], terminated [N] bool, finite [N] bool)``; rows with
+            ``finite=False`` must be discarded (their ``terminated`` is False)
+        """
+        next_obs, reward = self.ensemble.predict(  # type: ignore[operator]
+            obs,
+            actions,
+            member_idx=None,
+            use_target=self.use_target,
+            deterministic=self.deterministic,
+            generator=self.generator,
+        )
+        if self.reward_fn is not None:
+            reward = th.as_tensor(
+                self.reward_fn(next_obs), device=next_obs.device, dtype=next_obs.dtype
+            ).reshape(-1)
+        finite = th.isfinite(next_obs).all(dim=-1) & th.isfinite(reward)
+        terminated = self._terminated(next_obs) & finite
+        return next_obs, reward, terminated, finite
+
+    @th.no_grad()
+    def rollout(
+        self, policy_fn: PolicyFn, start_states: np.ndarray | th.Tensor, horizon: int
+    ) -> RolloutBatch:
+        """Roll out ``policy_fn`` from every start state for up to ``horizon`` steps (vectorized over rows).
+
+        Each step is one policy forward pass and one ensemble forward pass for all rows still alive. A row
+        stops when the termination function fires (that transition is kept with ``done=1``) or when its
+        prediction is non-finite (that transition is dropped and counted). Horizon ends are not terminal
+        (``done=0``).
+
+        :param policy_fn: ``fn(obs [N, obs_dim] tensor) -> scaled actions [N, act_dim] tensor``
+        :param start_states: ``[N, obs_dim]`` start observations (e.g. sampled from the real replay buffer)
+        :param horizon: maximum rollout length (>= 1)
+        :return: the valid transitions, flattened over steps
+        """
+        if int(horizon) < 1:
+            raise ValueError(f"horizon must be >= 1, got {horizon!r}")
+        obs = th.as_tensor(start_states, dtype=th.float32, device=self.device)
+        if obs.ndim != 2 or obs.shape[1] != self.obs_dim:
+            raise ValueError(f"start states must have shape [N, {self.obs_dim}], got {tuple(obs.shape)}")
+        num_starts = int(obs.shape[0])
+        parts: list[tuple[th.Tensor, ...]] = []
+        n_nonfinite = n_term = steps = 0
+        for _ in range(int(horizon)):
+            if obs.shape[0] == 0:
+                break
+            actions = policy_fn(obs).to(dtype=th.float32)
+            next_obs, reward, terminated, finite = self.step_tensors(obs, actions)
+            steps += 1
+            if bool(finite.all()):
+                parts.append((obs, actions, next_obs, reward, terminated))
+                alive = ~terminated
+            else:
+                n_nonfinite += int((~finite).sum())
+                parts.append(
+                    (obs[finite], actions[finite], next_obs[finite], reward[finite], terminated[finite])
+                )
+                alive = finite & ~terminated
+            n_term += int(terminated.sum())
+            obs = next_obs[alive]
+        self.num_nonfinite += n_nonfinite
+        if parts:
+            cat = [th.cat(list(xs), dim=0).cpu().numpy() for xs in zip(*parts, strict=True)]
+        else:
+            cat = [np.zeros((0, self.obs_dim)), np.zeros((0, self.act_dim)), np.zeros((0, self.obs_dim))]
+            cat += [np.zeros(0), np.zeros(0, dtype=bool)]
+        return RolloutBatch(
+            obs=cat[0].astype(np.float32),
+            actions=cat[1].astype(np.float32),
+            next_obs=cat[2].astype(np.float32),
+            rewards=cat[3].astype(np.float32),
+            dones=cat[4].astype(np.float32),
+            num_starts=num_starts,
+            num_steps=steps,
+            num_nonfinite=n_nonfinite,
+            num_terminated=n_term,
+        )
+
+    # ------------------------------------------------------------------ gymnasium API
+    def reset(
+        self, *, seed: int | None = None, options: dict[str, Any] | None = None
+    ) -> tuple[np.ndarray, dict]:
+        """Start new rollouts.
+
+        :param seed: reseeds ``np_random`` and the torch generator (deterministic afterwards)
+        :param options: ``{"start_states": array}`` -- ``[N, obs_dim]`` (or ``[obs_dim]`` for the single
+            view); without it, rows of the ``start_states`` pool are sampled with ``np_random``
+        :return: ``(observations, info)``
+        """
+        super().reset(seed=seed)
+        if seed is not None:
+            self.generator.manual_seed(int(self.np_random.integers(2**63 - 1)))
+        options = options or {}
+        unknown = set(options) - {"start_states"}
+        if unknown:
+            raise ValueError(f"unknown reset option(s) {sorted(unknown)}; valid options: ['start_states']")
+        n = 1 if self.num_rollouts is None else self.num_rollouts
+        if options.get("start_states") is not None:
+            states = self._check_states(options["start_states"], batched=self.num_rollouts is not None)
+            if len(states) != n:
+                raise ValueError(f"expected {n} start state(s), got {len(states)}")
+        elif self.start_states is not None:
+            states = self.start_states[self.np_random.integers(0, len(self.start_states), size=n)]
+        else:
+            raise ValueError(
+                "ModelEnv.reset needs start states: pass options={'start_states': ...} or start_states="
+            )
+        self._obs = states.copy()
+        self._done = np.zeros(n, dtype=bool)
+        self._term = np.zeros(n, dtype=bool)
+        self._trunc = np.zeros(n, dtype=bool)
+        self._t = 0
+        return self._out(self._obs), {}
+
+    def _out(self, arr: np.ndarray) -> Any:
+        out = arr.copy()
+        return out[0] if self.num_rollouts is None else out
+
+    def step(self, action: np.ndarray) -> tuple[Any, Any, Any, Any, dict[str, Any]]:
+        """Advance every row that has not ended by one model step.
+
+        :param action: ``[N, act_dim]`` (or ``[act_dim]`` for the single view) in the env's units
+        :return: ``(obs, reward, terminated, truncated, info)``; ``info["nonfinite"]`` flags rows cut this
+            step because of a NaN/inf prediction
+        """
+        if self._obs is None or self._done is None:
+            raise RuntimeError("call reset() before step()")
+        n = len(self._obs)
+        act = np.asarray(action, dtype=np.float32).reshape(n, self.act_dim)
+        rewards = np.zeros(n, dtype=np.float32)
+        terminated = np.zeros(n, dtype=bool)
+        nonfinite = np.zeros(n, dtype=bool)
+        alive = ~self._done
+        if alive.any():
+            obs_t = th.as_tensor(self._obs[alive], dtype=th.float32, device=self.device)
+            act_t = th.as_tensor(self.scale_action(act[alive]), device=self.device)
+            next_obs, reward, term, finite = self.step_tensors(obs_t, act_t)
+            finite_np = finite.cpu().numpy()
+            idx = np.flatnonzero(alive)
+            ok = idx[finite_np]
+            self._obs[ok] = next_obs[finite].cpu().numpy()
+            rewards[ok] = reward[finite].cpu().numpy()
+            terminated[idx] = term.cpu().numpy()
+            nonfinite[idx[~finite_np]] = True
+            self.num_nonfinite += int((~finite_np).sum())
+        self._t += 1
+        truncated = nonfinite.copy()
+        if self.horizon is not None and self._t >= self.horizon:
+            truncated |= alive & ~terminated
+        self._term |= terminated
+        self._trunc |= truncated
+        self._done = self._term | self._trunc
+        if self.num_rollouts is None:
+            info = {"nonfinite": bool(nonfinite[0])}
+            return self._out(self._obs), float(rewards[0]), bool(self._term[0]), bool(self._trunc[0]), info
+        return self._out(self._obs), rewards, self._term.copy(), self._trunc.copy(), {"nonfinite": nonfinite}

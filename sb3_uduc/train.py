@@ -1,0 +1,285 @@
+"""``python -m sb3_uduc train``: train SACWithModel (or plain SAC) on a task from a zoo config.
+
+Example (the CPU-sized walker entry, MBPO + UDUC)::
+
+    python -m sb3_uduc train --env UDUC/WalkerStand-v0 --conf zoo_configs/sac_with_model.yml --variant cpu
+
+Writes into ``<log-folder>/<algo>/<env>_<seed>/``: ``model.zip``, ``config.yml`` (the resolved
+hyperparameters), ``monitor.csv`` (training episodes), ``progress.csv`` (SB3 logger: ``model/*``, ``train/*``,
+``rollout/*``), tensorboard event files when tensorboard is installed, and ``results.json`` (final
+evaluation, wall time and its breakdown).
+"""
+
+from __future__ import annotations
+
+import argparse
+import importlib.util
+import json
+import re
+import time
+from collections.abc import Mapping, Sequence
+from pathlib import Path
+from typing import Any
+
+import yaml
+
+__all__ = [
+    "ALGOS",
+    "TrainConfigError",
+    "build_parser",
+    "main",
+    "parse_hyperparams",
+    "resolve_hyperparams",
+    "run",
+]
+
+
+class TrainConfigError(ValueError):
+    """The command line, zoo entry or env ID is invalid (raised before training starts)."""
+
+
+#: ``--algo`` choices: the model-based learner and plain SAC with the same entry's SAC settings.
+ALGOS: tuple[str, ...] = ("sac_with_model", "sac")
+
+
+def parse_hyperparams(items: Sequence[str]) -> dict[str, Any]:
+    """``key=value`` strings -> dict; values are parsed as YAML (``model_loss=nll``, ``rollout_schedule=[1,5,1,3]``).
+
+    :param items: strings such as ``"learning_starts=1000"``
+    :return: the parsed mapping
+    :raises ValueError: for an item without ``=``
+    """
+    out: dict[str, Any] = {}
+    for item in items:
+        key, sep, value = item.partition("=")
+        if not sep or not key:
+            raise ValueError(f"--hyperparams items must look like key=value, got {item!r}")
+        out[key.strip()] = yaml.safe_load(value)
+    return out
+
+
+def resolve_hyperparams(
+    env_id: str,
+    conf: str | Path | None,
+    variant: str | None,
+    algo: str = "sac_with_model",
+    overrides: Mapping[str, Any] | None = None,
+) -> tuple[dict[str, Any], int | None]:
+    """Constructor kwargs for ``algo`` from a zoo entry plus overrides.
+
+    :param env_id: training env ID
+    :param conf: zoo YAML (``None``: the bundled one)
+    :param variant: entry variant (``None``/``"paper"``, ``"cpu"``, ...)
+    :param algo: ``"sac_with_model"`` or ``"sac"`` (keeps only the keyword arguments SB3's SAC accepts)
+    :param overrides: applied last (``policy_kwargs`` strings are evaluated like in the YAML)
+    :return: ``(kwargs including "policy", n_timesteps or None)``
+    :raises ValueError: for an unknown algo or override
+    """
+    from sb3_uduc.config import load_zoo_config, parse_policy_kwargs
+    from sb3_uduc.sac_with_model import SACWithModel, _sac_kwarg_names
+
+    if algo not in ALGOS:
+        raise ValueError(f"unknown --algo {algo!r}; valid choices: {', '.join(ALGOS)}")
+    cfg = load_zoo_config(env_id, conf=conf, variant=variant)
+    overrides = dict(overrides or {})
+    if "policy_kwargs" in overrides:
+        overrides["policy_kwargs"] = parse_policy_kwargs(overrides["policy_kwargs"])
+    SACWithModel.check_kwargs({k: v for k, v in overrides.items() if k not in ("policy", "n_timesteps")})
+    cfg.update(overrides)
+    n_timesteps = cfg.pop("n_timesteps", None)
+    kwargs: dict[str, Any] = {"policy": cfg.pop("policy", "MlpPolicy"), **cfg}
+    if algo == "sac":
+        sac_names = set(_sac_kwarg_names())
+        kwargs = {k: v for k, v in kwargs.items() if k in sac_names or k == "policy"}
+    return kwargs, None if n_timesteps is None else int(n_timesteps)
+
+
+def build_parser() -> argparse.ArgumentParser:
+    """The ``train`` argument parser.
+
+    :return: parser
+    """
+    p = argparse.ArgumentParser(
+        prog="python -m sb3_uduc train",
+        description="Train SACWithModel (MBPO + nll/l2/fdiv/uduc ensemble loss) or SAC from a zoo config.",
+    )
+    p.add_argument("--env", required=True, help="env ID, e.g. UDUC/WalkerStand-v0 (perturbed IDs allowed)")
+    p.add_argument(
+        "--conf", default=None, help="zoo YAML (default: the bundled zoo_configs/sac_with_model.yml)"
+    )
+    p.add_argument("--variant", default=None, help="entry variant: paper (default, Table 4/5) or cpu")
+    p.add_argument(
+        "--algo", default="sac_with_model", choices=ALGOS, help="learner (default: sac_with_model)"
+    )
+    p.add_argument("--model-loss", default=None, help="override model_loss: nll, l2, fdiv or uduc")
+    p.add_argument("-n", "--n-timesteps", type=int, default=None, help="override the entry's n_timesteps")
+    p.add_argument("--seed", type=int, default=0, help="random seed (default 0)")
+    p.add_argument(
+        "--hyperparams", nargs="*", default=[], metavar="KEY=VALUE", help="override constructor kwargs"
+    )
+    p.add_argument("--log-folder", default="logs", help="output root (default logs/)")
+    p.add_argument("--device", default="cpu", help="torch device (default cpu)")
+    p.add_argument("--eval-episodes", type=int, default=5, help="episodes of the final evaluation (0: none)")
+    p.add_argument("--log-interval", type=int, default=1, help="write a log row every N episodes (default 1)")
+    p.add_argument("--threads", type=int, default=1, help="torch threads (default 1)")
+    p.add_argument("--no-progress", action="store_true", help="no progress bar")
+    p.add_argument("--save-replay-buffer", action="store_true", help="also save the real replay buffer")
+    p.add_argument("-v", "--verbose", type=int, default=0, help="SB3 verbosity (1: print logs to stdout)")
+    return p
+
+
+def _slug(env_id: str) -> str:
+    return re.sub(r"[^A-Za-z0-9_.-]+", "_", env_id).strip("_")
+
+
+def run(args: argparse.Namespace) -> dict[str, Any]:
+    """Train and evaluate as configured by parsed ``args``.
+
+    :param args: parsed :func:`build_parser` arguments
+    :return: the results written to ``results.json``
+    """
+    import torch
+    from rich.console import Console
+    from rich.table import Table
+    from stable_baselines3.common.evaluation import evaluate_policy
+    from stable_baselines3.common.logger import configure
+    from stable_baselines3.common.monitor import Monitor
+
+    from sb3_uduc.envs import make_env
+
+    console = Console()
+    torch.set_num_threads(max(1, int(args.threads)))
+    try:
+        model, n_timesteps, run_dir = _setup(args)
+    except (KeyError, ValueError, TypeError, FileNotFoundError) as exc:
+        msg = str(exc.args[0]) if isinstance(exc, KeyError) and exc.args else str(exc)
+        raise TrainConfigError(msg) from exc
+    formats = ["csv"] + (["stdout"] if args.verbose else [])
+    has_tb = importlib.util.find_spec("tensorboard") is not None
+    if has_tb:
+        formats.append("tensorboard")
+    model.set_logger(configure(str(run_dir), formats))
+    console.print(
+        f"[bold]{args.algo}[/bold] on [cyan]{args.env}[/cyan] for {n_timesteps} steps "
+        f"(variant {args.variant or 'paper'}, seed {args.seed}) -> {run_dir}"
+        + ("" if has_tb else "  [dim](tensorboard not installed: csv logs only)[/dim]")
+    )
+    t0 = time.perf_counter()
+    model.learn(
+        total_timesteps=n_timesteps, log_interval=args.log_interval, progress_bar=not args.no_progress
+    )
+    wall = time.perf_counter() - t0
+    model.dump_logs()  # a last row with the final model/* and train/* values
+    model.save(run_dir / "model.zip")
+    if args.save_replay_buffer:
+        model.save_replay_buffer(run_dir / "replay_buffer.pkl")
+
+    timings: dict[str, float] = dict(getattr(model, "timings", {}))
+    results: dict[str, Any] = {
+        "env": args.env,
+        "algo": args.algo,
+        "variant": args.variant or "paper",
+        "seed": args.seed,
+        "n_timesteps": n_timesteps,
+        "wall_time_s": wall,
+        "timings": timings,
+    }
+    if args.eval_episodes > 0:
+        eval_env = Monitor(make_env(args.env))
+        mean, std = evaluate_policy(model, eval_env, n_eval_episodes=args.eval_episodes, deterministic=True)
+        assert isinstance(mean, float) and isinstance(std, float)
+        results.update(
+            {
+                "eval_mean_return": float(mean),
+                "eval_std_return": float(std),
+                "eval_episodes": args.eval_episodes,
+            }
+        )
+    (run_dir / "results.json").write_text(json.dumps(results, indent=2))
+
+    table = Table(title=f"{args.algo} on {args.env}")
+    table.add_column("quantity")
+    table.add_column("value", justify="right")
+    table.add_row("env steps", str(n_timesteps))
+    table.add_row("wall time (s)", f"{wall:.1f}")
+    for key, value in timings.items():
+        table.add_row(f"  {key} (s)", f"{value:.1f}")
+    if "eval_mean_return" in results:
+        table.add_row(
+            f"eval return ({args.eval_episodes} ep.)",
+            f"{results['eval_mean_return']:.1f} ± {results['eval_std_return']:.1f}",
+        )
+    table.add_row("output", str(run_dir))
+    console.print(table)
+    return results
+
+
+def _setup(args: argparse.Namespace) -> tuple[Any, int, Path]:
+    """Resolve the hyperparameters and build the env and the model (all configuration errors happen here)."""
+    from stable_baselines3 import SAC
+    from stable_baselines3.common.monitor import Monitor
+
+    from sb3_uduc.envs import make_env
+    from sb3_uduc.sac_with_model import SACWithModel
+
+    overrides = parse_hyperparams(args.hyperparams)
+    if args.model_loss is not None:
+        overrides["model_loss"] = args.model_loss
+    if args.algo == "sac":
+        overrides = {k: v for k, v in overrides.items() if k != "model_loss"}
+    kwargs, n_timesteps = resolve_hyperparams(args.env, args.conf, args.variant, args.algo, overrides)
+    if args.n_timesteps is not None:
+        n_timesteps = int(args.n_timesteps)
+    if n_timesteps is None:
+        raise ValueError(f"no n_timesteps for {args.env!r} in the zoo entry: pass -n/--n-timesteps")
+    run_dir = Path(args.log_folder) / args.algo / f"{_slug(args.env)}_{args.seed}"
+    run_dir.mkdir(parents=True, exist_ok=True)
+    (run_dir / "config.yml").write_text(
+        yaml.safe_dump(
+            {"env": args.env, "algo": args.algo, "n_timesteps": n_timesteps, **_plain(kwargs)},
+            sort_keys=False,
+        )
+    )
+    env = Monitor(make_env(args.env), str(run_dir / "monitor.csv"))
+    policy = kwargs.pop("policy")
+    if args.algo == "sac":
+        model: Any = SAC(policy, env, seed=args.seed, device=args.device, verbose=args.verbose, **kwargs)
+    else:
+        model = SACWithModel(
+            policy, env, seed=args.seed, device=args.device, verbose=args.verbose, zoo_variant=None, **kwargs
+        )
+    return model, n_timesteps, run_dir
+
+
+def _plain(value: Any) -> Any:
+    """Make kwargs YAML-safe (tuples -> lists, classes -> dotted names)."""
+    if isinstance(value, Mapping):
+        return {str(k): _plain(v) for k, v in value.items()}
+    if isinstance(value, (list, tuple)):
+        return [_plain(v) for v in value]
+    if isinstance(value, type):
+        return f"{value.__module__}.{value.__qualname__}"
+    if isinstance(value, (str, int, float, bool)) or value is None:
+        return value
+    return repr(value)
+
+
+def main(argv: Sequence[str] | None = None) -> int:
+    """Entry point of ``python -m sb3_uduc train``.
+
+    :param argv: arguments without the program name (default: ``sys.argv[2:]`` via the dispatcher)
+    :return: exit code (0 on success, 2 on a configuration error, printed as one line)
+    """
+    import sys
+
+    args = build_parser().parse_args(None if argv is None else list(argv))
+    try:
+        run(args)
+    except TrainConfigError as exc:
+        print(f"error: {exc}", file=sys.stderr)
+        return 2
+    return 0
+
+
+if __name__ == "__main__":
+    raise SystemExit(main())

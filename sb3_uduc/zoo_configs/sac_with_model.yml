@@ -1,0 +1,136 @@
+# SACWithModel (MBPO + UDUC) hyperparameters, in rl_zoo3's format.
+#
+# Top-level keys are gymnasium env IDs; values are flat SACWithModel constructor keyword arguments plus
+# rl_zoo3's `n_timesteps` and `policy`. `policy_kwargs` is a string, as rl_zoo3 writes it.
+#
+# * `UDUC/<Task>-v0` (no suffix) = the PAPER's settings (Table 4 + Table 5 regularization coefficients).
+#   These are what `SACWithModel("UDUC/<Task>-v0")` uses. They need a GPU: SAC with 2x1024 nets and 20
+#   updates per env step does ~6 gradient steps/s on 2 CPU cores (a 2e5-step walker run would take ~180 h).
+# * `UDUC/<Task>-v0@cpu` = CPU-SIZED entries that finish in minutes on 2 cores (2x256 nets, 1 SAC update per
+#   env step, shorter runs). Select them with `variant="cpu"` / `--variant cpu`.
+# * Perturbed IDs (UDUC/WalkerWalk-damping5-v0, ...) use the entry of their nominal task.
+#
+# Table 4 -> SB3 mapping (see README "SACWithModel" for details):
+#   actor/critic learning rate -> learning_rate (SB3 uses one rate for both; equal in Table 4)
+#   temperature learning rate  -> ent_coef_lr (SACWithModel extension), init temperature -> ent_coef: auto_<v>
+#   critic target update rate / frequency -> tau / target_update_interval (counted in gradient steps)
+#   sac updates per step -> gradient_steps (train_freq 1), epochs to retain sac buffer -> retain_epochs
+#   actor update frequency (4 for walker) and critic update frequency have NO SB3 equivalent: SB3's SAC
+#   updates the actor at every gradient step.
+#   episode length -> epoch_length (the rollout schedule's epoch), model update frequency -> model_train_freq
+#   `reg_coef` maps each `model_loss` to its Table 5 coefficient (nll has none), so `model_loss` alone picks
+#   the variant: SACWithModel("UDUC/WalkerStand-v0", model_loss="nll") or `--model-loss nll`.
+# Not in the paper, from MBPO: real_ratio 0.05, learning_starts 5000 (MBPO's initial random exploration).
+
+UDUC/WalkerStand-v0: &walker_paper
+  n_timesteps: !!float 2e5
+  policy: MlpPolicy
+  # --- SAC agent (Table 4) ---
+  learning_rate: !!float 3e-4
+  ent_coef: auto_1.0
+  ent_coef_lr: !!float 3e-3
+  target_entropy: -3.0
+  gamma: 0.99
+  tau: 0.005
+  target_update_interval: 4
+  train_freq: 1
+  gradient_steps: 20
+  batch_size: 256
+  buffer_size: 1000000
+  learning_starts: 5000
+  policy_kwargs: "dict(net_arch=dict(pi=[1024, 1024], qf=[1024, 1024]))"
+  # --- dynamics model and rollouts (Table 4) ---
+  model_loss: uduc
+  reg_coef: {nll: 0.0, l2: 0.1, fdiv: 0.01, uduc: 0.01}   # Table 5, walker_stand
+  ensemble_size: 5
+  model_hidden: [200, 200, 200, 200]
+  model_lr: !!float 3e-4
+  model_batch_size: 256
+  model_train_freq: 250
+  rollouts_per_step: 400
+  rollout_schedule: [20, 150, 1, 1]
+  epoch_length: 1000
+  retain_epochs: 1
+  real_ratio: 0.05
+
+UDUC/WalkerWalk-v0:
+  <<: *walker_paper
+  reg_coef: {nll: 0.0, l2: 0.01, fdiv: 0.001, uduc: 0.001}   # Table 5, walker_walk
+
+UDUC/HumanoidWalk-v0: &humanoid_paper
+  <<: *walker_paper
+  learning_rate: !!float 1e-4
+  ent_coef_lr: !!float 1e-4
+  target_entropy: -1.0
+  ensemble_size: 7
+  rollout_schedule: [20, 300, 1, 25]
+  retain_epochs: 5
+  reg_coef: {nll: 0.0, l2: 0.01, fdiv: 0.0001, uduc: 0.001}   # Table 5, humanoid_walk
+
+# ---------------------------------------------------------------------------------------------------------
+# CPU-sized entries (not the paper's settings): 2x256 SAC nets, 1 SAC update per env step, shorter runs.
+# Measured scale on 2 cores: SAC [256, 256] ~50 gradient steps/s; 1.5e4 steps of this config ~500 s.
+
+UDUC/WalkerStand-v0@cpu: &walker_cpu
+  <<: *walker_paper
+  n_timesteps: !!float 1.5e4
+  gradient_steps: 1
+  target_update_interval: 1   # SB3 counts the interval inside one train() call: with 1 step per call, 4 == 1
+  learning_starts: 1000
+  buffer_size: 100000
+  policy_kwargs: "dict(net_arch=[256, 256])"
+  # Model training on a CPU budget (not the paper's): at most 50 gradient steps per model update (the
+  # ensemble is warm-started, so training accumulates), a larger lr, and every holdout improvement kept
+  # (the trainer's default 1% threshold discards the slow progress of short fits).
+  model_max_steps: 50
+  model_lr: !!float 1e-3
+  trainer_kwargs: {improvement_threshold: 0.0}
+
+UDUC/WalkerWalk-v0@cpu:
+  <<: *walker_cpu
+  n_timesteps: !!float 2e4
+  reg_coef: {nll: 0.0, l2: 0.01, fdiv: 0.001, uduc: 0.001}
+
+UDUC/HumanoidWalk-v0@cpu:
+  <<: *walker_cpu
+  n_timesteps: !!float 2e4
+  learning_rate: !!float 1e-4
+  ent_coef_lr: !!float 1e-4
+  target_entropy: -1.0
+  ensemble_size: 7
+  rollout_schedule: [5, 20, 1, 5]   # shortened schedule: the run has 20 epochs, not 200
+  retain_epochs: 5
+  rollouts_per_step: 100            # 5 epochs x 5 steps x 100 x 1000 = 2.5e6 synthetic transitions max
+  reg_coef: {nll: 0.0, l2: 0.01, fdiv: 0.0001, uduc: 0.001}
+
+# Cart-pole (the paper drives it with CEM-MPC, not SAC): a small CPU entry, 100-step episodes.
+UDUC/CartpoleBalance-v0@cpu:
+  <<: *walker_cpu
+  n_timesteps: !!float 5e3
+  target_entropy: -1.0
+  learning_starts: 500
+  epoch_length: 100
+  model_train_freq: 100
+  rollouts_per_step: 100
+  policy_kwargs: "dict(net_arch=[64, 64])"
+  model_hidden: [64, 64]
+  reg_coef: {nll: 0.0, l2: 0.01, fdiv: 0.001, uduc: 0.001}
+
+# Smoke-test sized entry for a non-suite env (also what the rl_zoo3 launcher test runs).
+Pendulum-v1:
+  n_timesteps: !!float 2e3
+  policy: MlpPolicy
+  learning_starts: 200
+  batch_size: 64
+  policy_kwargs: "dict(net_arch=[64, 64])"
+  model_loss: uduc
+  reg_coef: 0.01
+  ensemble_size: 3
+  model_hidden: [64, 64]
+  model_batch_size: 64
+  model_train_freq: 100
+  rollouts_per_step: 20
+  rollout_schedule: [1, 5, 1, 3]
+  epoch_length: 200
+  retain_epochs: 1
+  real_ratio: 0.05

@@ -1,0 +1,104 @@
+"""CEM-MPC (sb3_uduc.control.cem): optimisation, batching, SB3 policy interface, and control of the cart-pole."""
+
+from __future__ import annotations
+
+import numpy as np
+import pytest
+import torch
+from stable_baselines3.common.evaluation import evaluate_policy
+from stable_baselines3.common.monitor import Monitor
+
+from sb3_uduc.control.cem import CEMPlanner
+from sb3_uduc.envs.cartpole import CartpoleBalanceEnv, cartpole_terminated
+from sb3_uduc.physics_ensemble import CartpolePhysicsEnsemble
+
+
+class _TargetModel:
+    """Toy 'ensemble': the state does not change and the reward is -|a - obs[0]| (best action = obs[0])."""
+
+    ensemble_size = 1
+
+    def predict(self, obs, actions, member_idx=None, use_target=False, deterministic=False, generator=None):
+        return obs, -(actions[:, 0] - obs[:, 0]).abs()
+
+
+def test_cem_finds_the_optimum_of_a_known_problem() -> None:
+    planner = CEMPlanner(_TargetModel(), horizon=3, iterations=5, population=200, particles=1, seed=0)
+    action = planner.plan(np.array([0.3, 0.0], dtype=np.float32))
+    assert action.shape == (1,)
+    assert action[0] == pytest.approx(0.3, abs=0.05)
+
+
+def test_batched_planning_keeps_one_plan_per_env_and_respects_bounds() -> None:
+    planner = CEMPlanner(_TargetModel(), horizon=3, iterations=5, population=200, particles=1, seed=0)
+    obs = np.array([[-0.5, 0.0], [0.2, 0.0], [2.0, 0.0]], dtype=np.float32)
+    actions, state = planner.predict(obs, episode_start=np.ones(3, dtype=bool))
+    assert state is None
+    assert actions.shape == (3, 1)
+    np.testing.assert_allclose(actions[:2, 0], [-0.5, 0.2], atol=0.05)
+    assert actions[2, 0] <= 1.0 and actions[2, 0] > 0.9  # target outside the bounds -> the bound
+    assert planner._plans is not None and planner._plans.shape == (3, 3, 1)
+
+
+def _episode_return(env, policy, seed: int) -> float:
+    obs, _ = env.reset(seed=seed)
+    total, done = 0.0, False
+    while not done:
+        obs, reward, terminated, truncated, _ = env.step(policy(obs))
+        total += float(reward)
+        done = terminated or truncated
+    return total
+
+
+def test_cem_improves_on_random_actions_on_the_nominal_task() -> None:
+    torch.manual_seed(0)
+    env = CartpoleBalanceEnv.make(max_episode_steps=60)
+    rng = np.random.default_rng(0)
+    random_returns = [
+        _episode_return(env, lambda _obs: rng.uniform(-1, 1, size=1).astype(np.float32), s) for s in range(10)
+    ]
+    model = CartpolePhysicsEnsemble.single(3)
+    planner = CEMPlanner(
+        model,
+        horizon=10,
+        iterations=3,
+        population=64,
+        particles=4,
+        termination_fn=cartpole_terminated,
+        seed=0,
+    )
+    cem_returns = []
+    for s in range(2):
+        planner.reset()
+        cem_returns.append(_episode_return(env, lambda obs: planner.predict(obs)[0], 100 + s))
+    assert np.mean(random_returns) < 40
+    assert min(cem_returns) == 60.0  # balances the whole (shortened) episode
+    assert np.mean(cem_returns) > np.mean(random_returns) + 20
+
+
+def test_sb3_evaluate_policy_runs_the_planner() -> None:
+    model = CartpolePhysicsEnsemble.single(3)
+    planner = CEMPlanner(
+        model, horizon=5, iterations=2, population=32, particles=2, termination_fn=cartpole_terminated, seed=0
+    )
+    env = Monitor(CartpoleBalanceEnv.make(max_episode_steps=10))
+    rewards, lengths = evaluate_policy(planner, env, n_eval_episodes=2, return_episode_rewards=True)
+    assert len(rewards) == 2
+    assert all(0 <= r <= 10 for r in rewards) and all(1 <= n <= 10 for n in lengths)
+
+
+@pytest.mark.parametrize(
+    "kwargs",
+    [
+        {"horizon": 0},
+        {"population": -1},
+        {"particles": 1.5},
+        {"elite_ratio": 0.0},
+        {"elite_ratio": 1.5},
+        {"init_std": 0.0},
+        {"action_low": 1.0, "action_high": -1.0},
+    ],
+)
+def test_bad_configuration_raises(kwargs) -> None:
+    with pytest.raises(ValueError):
+        CEMPlanner(_TargetModel(), **kwargs)

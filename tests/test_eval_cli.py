@@ -1,0 +1,112 @@
+"""``python -m sb3_uduc eval`` (issue 6): options, errors, a user's own model, resume from the command line."""
+
+from __future__ import annotations
+
+import json
+import subprocess
+import sys
+from pathlib import Path
+
+import pytest
+
+from sb3_uduc.evaluation.cli import build_parser, main
+
+ROOT = Path(__file__).resolve().parents[1]
+TINY = ["--config", "tiny", "--backend", "serial", "--no-progress"]
+
+
+def test_help_states_the_default_sweep():
+    text = build_parser().format_help()
+    for word in ("walker_stand", "nll", "uduc", "sac", "--config paper", "--backend", "--model", "--out"):
+        assert word in text
+
+
+def test_dispatcher_reaches_eval_help():
+    proc = subprocess.run(
+        [sys.executable, "-m", "sb3_uduc", "eval", "--help"],
+        capture_output=True,
+        text=True,
+        cwd=ROOT,
+        timeout=120,
+    )
+    assert proc.returncode == 0 and "Robust-AUC" in proc.stdout
+
+
+@pytest.mark.parametrize(
+    ("argv", "message"),
+    [
+        (["--task", "walker_run"], "valid tasks"),
+        (["--params", "pole_width"], "valid parameters"),
+        (["--algos", "sac", "ppo"], "valid algorithms: nll, l2, fdiv, uduc, sac"),
+        (["--config", "big"], "valid configs: default, paper, tiny"),
+        (["--hyperparams", "oops"], "key=value"),
+        (["--model", "missing.zip", "--env", "UDUC/CartpoleBalance-v0"], "no such file"),
+        (["--env", "UDUC/CartpoleBalance-v0"], "--env is for --model"),
+    ],
+)
+def test_bad_input_is_one_clear_error(argv, message, capsys, tmp_path):
+    assert main([*TINY, "--out", str(tmp_path), *argv]) == 2
+    out = " ".join(capsys.readouterr().out.split())
+    assert "error:" in out and message in out
+
+
+def test_list_shows_tasks_params_algorithms(capsys):
+    assert main(["--list"]) == 0
+    out = capsys.readouterr().out
+    for word in ("walker_stand", "joint_damping", "head_size", "MBPO+UDUC", "tiny"):
+        assert word in out
+
+
+def test_stopped_sweep_returns_1_and_resumes(tmp_path, capsys):
+    argv = [*TINY, "--seeds", "1", "--params", "mass", "--out", str(tmp_path)]
+    assert main([*argv, "--max-cells", "2"]) == 1
+    assert "rerun with --out" in " ".join(capsys.readouterr().out.split())
+    assert main(argv) == 0
+    out = capsys.readouterr().out
+    assert "Robust-AUC" in out and "SAC" in out
+    rows = [json.loads(x) for x in (tmp_path / "cells.jsonl").read_text().splitlines()]
+    assert len(rows) == 1 + 2  # 1 training cell + 2 grid values, each once
+    assert (tmp_path / "robust_auc.csv").read_text().splitlines()[1].startswith("sac,pole_mass,2,")
+
+
+def test_own_model_is_evaluated_without_training(tmp_path, capsys):
+    from stable_baselines3 import SAC
+
+    from sb3_uduc.envs import make_env
+
+    model = SAC("MlpPolicy", make_env("UDUC/CartpoleBalance-v0"), policy_kwargs={"net_arch": [8]}, seed=0)
+    path = tmp_path / "my_policy.zip"
+    model.save(path)
+    out = tmp_path / "res"
+    argv = [
+        *TINY,
+        "--model",
+        str(path),
+        "--env",
+        "UDUC/CartpoleBalance-v0",
+        "--episodes",
+        "1",
+        "--out",
+        str(out),
+    ]
+    assert main(argv) == 0
+    assert "my_policy" in capsys.readouterr().out
+    assert not (out / "models").exists()
+    auc = (out / "robust_auc.csv").read_text().splitlines()
+    assert [line.split(",")[:2] for line in auc[1:]] == [["model", "pole_mass"], ["model", "pole_length"]]
+    assert (out / "curves.png").is_file()
+
+
+def test_default_out_folder_depends_on_settings(tmp_path, monkeypatch):
+    from sb3_uduc.evaluation.cli import _default_out
+    from sb3_uduc.evaluation.sweep import make_config, make_plan, sweep_fingerprint
+
+    a = make_config("tiny")
+    b = make_config("tiny", episodes=5)
+    c = make_config("tiny", algos=("sac",), seeds=(0, 1, 2))  # more seeds: same folder (cells are added)
+    out = {
+        name: _default_out(cfg, sweep_fingerprint(make_plan(cfg)))
+        for name, cfg in {"a": a, "b": b, "c": c}.items()
+    }
+    assert out["a"] != out["b"] and out["a"] == out["c"]
+    assert out["a"].parts[:2] == ("results", "eval") and out["a"].name.startswith("cartpole_balance-tiny-")
