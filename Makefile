@@ -15,6 +15,7 @@ EPISODES ?=
 CONFIG ?=
 OUT ?=
 BACKEND ?=
+ARGS ?=
 
 install:
 	python3 -m venv $(VENV)
@@ -43,7 +44,7 @@ type:
 eval:
 	$(PY) -m sb3_uduc eval $(if $(TASK),--task $(TASK)) $(if $(ALGOS),--algos $(ALGOS)) \
 		$(if $(SEEDS),--seeds $(SEEDS)) $(if $(EPISODES),--episodes $(EPISODES)) \
-		$(if $(CONFIG),--config $(CONFIG)) $(if $(OUT),--out $(OUT)) $(if $(BACKEND),--backend $(BACKEND))
+		$(if $(CONFIG),--config $(CONFIG)) $(if $(OUT),--out $(OUT)) $(if $(BACKEND),--backend $(BACKEND)) $(ARGS)
 
 cartpole:
 	$(PY) -m sb3_uduc cartpole $(ARGS)

@@ -5,7 +5,7 @@ Prints, in one run:
 - train steps/s (NLL, Adam, batch 256 per member, 4 x 200 SiLU) for B = 5 (walker dims) and B = 7 (humanoid
   dims) for (i) our ``ProbabilisticEnsemble``, (ii) a per-member loop of ``nn.Linear`` stacks, (iii) a
   straightforward batched-matmul layer written the way mbrl-lib writes it (``x.matmul(W) + b``; re-implemented
-  here), all three with the same optimizer;
+  here), all three with the same optimizer (torch's default Adam, and the fused Adam the trainer uses);
 - the achieved matmul FLOP/s of each as a fraction of a large ``torch.mm`` measured in the same run;
 - the full trainer step (finite checks, grad norm, Polyak target update) for the NLL and UDUC losses and their
   time ratio;
@@ -184,11 +184,13 @@ def main(argv: list[str] | None = None) -> int:
         loop = LoopEnsemble(in_dim, out_dim, n_members)
         mbrl = MbrlStyleEnsemble(in_dim, out_dim, n_members)
         # Same optimizer for the three layer implementations: torch's default Adam.
-        fns = {
-            "ours": _nll_step(ours, torch.optim.Adam(ours.parameters(), lr=3e-4), x, y),
-            "loop": _nll_step(loop, torch.optim.Adam(loop.parameters(), lr=3e-4), x, y),
-            "mbrl": _nll_step(mbrl, torch.optim.Adam(mbrl.parameters(), lr=3e-4), x, y),
-        }
+        # The three layer implementations get the same optimizer: torch's default Adam (a per-tensor loop on
+        # CPU, as a user would write it) and the fused Adam kernel (what EnsembleTrainer uses).
+        fns = {}
+        for name, model in (("ours", ours), ("loop", loop), ("mbrl", mbrl)):
+            fns[name] = _nll_step(model, torch.optim.Adam(model.parameters(), lr=3e-4), x, y)
+            fused = torch.optim.Adam(model.parameters(), lr=3e-4, fused=True)
+            fns[name + "_fused"] = _nll_step(model, fused, x, y)
         # Full trainer steps (fused Adam, finite checks, grad norm, per-step Polyak), shared rows (the default).
         xs, ys = x[0], y[0]
         for loss in ("nll", "uduc", "l2", "fdiv"):
@@ -224,17 +226,21 @@ def main(argv: list[str] | None = None) -> int:
             "best_s": best,
             "median_s": median,
             "steps_per_s": {k: 1.0 / v for k, v in best.items()},
-            "gflops": {k: train_flops / best[k] / 1e9 for k in ("ours", "loop", "mbrl")},
+            "gflops": {k: train_flops / best[k] / 1e9 for k in fns if not k.startswith("trainer")},
             "predict_100k_s": {k: min(v) for k, v in pred.items()},
             "predict_grouped_gflops": fwd_flops_grouped / min(pred["grouped"]) / 1e9,
         }
         results["cases"][str(n_members)] = case  # type: ignore[index]
         ratio = best["trainer_uduc"] / best["trainer_nll"]
+        fr = {k: case["gflops"][k] / (mm / 1e9) for k in ("ours", "ours_fused")}  # type: ignore[index]
         rows_md.append(
-            f"| {n_members} ({obs_dim}+{act_dim}) | {1 / best['ours']:.1f} | {1 / best['loop']:.1f} | "
-            f"{1 / best['mbrl']:.1f} | {best['loop'] / best['ours']:.2f}x | {best['mbrl'] / best['ours']:.2f}x | "
-            f"{case['gflops']['ours']:.1f} ({case['gflops']['ours'] / (mm / 1e9):.0%}) | "
-            f"{case['gflops']['loop']:.1f} | {1 / best['trainer_nll']:.1f} | {1 / best['trainer_uduc']:.1f} | "
+            f"| {n_members} ({obs_dim}+{act_dim}) | "
+            f"{1 / best['ours']:.1f} / {1 / best['loop']:.1f} / {1 / best['mbrl']:.1f} | "
+            f"{best['loop'] / best['ours']:.2f}x / {best['mbrl'] / best['ours']:.2f}x | "
+            f"{1 / best['ours_fused']:.1f} / {1 / best['loop_fused']:.1f} / {1 / best['mbrl_fused']:.1f} | "
+            f"{best['loop_fused'] / best['ours_fused']:.2f}x / {best['mbrl_fused'] / best['ours_fused']:.2f}x | "
+            f"{case['gflops']['ours']:.0f} ({fr['ours']:.0%}) / {case['gflops']['ours_fused']:.0f} "
+            f"({fr['ours_fused']:.0%}) | {1 / best['trainer_nll']:.1f} / {1 / best['trainer_uduc']:.1f} | "
             f"{ratio:.2f} | {min(pred['grouped']) * 1e3:.0f} / {min(pred['all_members']) * 1e3:.0f} |"
         )
         print(f"B={n_members}: best s/step " + ", ".join(f"{k} {v * 1e3:.1f} ms" for k, v in best.items()))
@@ -253,11 +259,12 @@ def main(argv: list[str] | None = None) -> int:
         f"{load_end[0]:.1f}; best of {args.rounds} interleaved rounds"
     )
     print(
-        "| B (obs+act) | ours steps/s | loop steps/s | mbrl-style steps/s | ours vs loop | ours vs mbrl-style | "
-        "ours GFLOP/s (of mm) | loop GFLOP/s | trainer NLL steps/s | trainer UDUC steps/s | UDUC/NLL time | "
-        "predict 100k ms (grouped / all B) |"
+        "| B (obs+act) | steps/s ours / loop / mbrl-style (default Adam) | ours vs loop / vs mbrl-style | "
+        "steps/s ours / loop / mbrl-style (fused Adam) | ours vs loop / vs mbrl-style | "
+        "ours GFLOP/s (of mm): default / fused Adam | trainer steps/s NLL / UDUC | UDUC/NLL time | "
+        "predict 100k rows ms: grouped / all B |"
     )
-    print("|" + "---|" * 12)
+    print("|" + "---|" * 9)
     for row in rows_md:
         print(row)
     args.out.parent.mkdir(parents=True, exist_ok=True)

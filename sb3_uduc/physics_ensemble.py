@@ -292,7 +292,10 @@ class PhysicsEnsembleTrainer:
         self.bootstrap = bool(bootstrap)
         self.optimizer = torch.optim.Adam([ensemble.log_mass, ensemble.log_length], lr=lr)
         self.generator = torch.Generator()
-        self.generator.manual_seed(int(seed) if seed is not None else int(torch.seed() % (2**63)))
+        if seed is None:
+            self.generator.seed()  # non-deterministic, without touching torch's global RNG
+        else:
+            self.generator.manual_seed(int(seed))
         self.n_updates = 0
 
     def loss_terms(

@@ -166,3 +166,16 @@ def test_fdiv_regularizer_values_and_detached_others() -> None:
     assert float(means.grad[0].abs().sum()) > 0
     assert float(means.grad[1:].abs().sum()) == 0.0  # the other members are constants for member 0
     assert torch.equal(fdiv_regularizer(torch.zeros(1, 4, 2)), torch.zeros(1))
+
+
+def test_uduc_float32_matches_direct_formula_at_realistic_scales() -> None:
+    """The residual form used inside uduc_loss must not lose precision (large means, small variances)."""
+    g = torch.Generator().manual_seed(3)
+    target = 10.0 * torch.randn(64, 25, generator=g)
+    mean = target + 0.01 * torch.randn(5, 64, 25, generator=g)
+    logvar = torch.full((5, 64, 25), -9.0) + 0.1 * torch.randn(5, 64, 25, generator=g)
+    negatives = target + 0.02 * torch.randn(5, 64, 25, generator=g)
+    _, reg = uduc_loss(mean, logvar, target, negatives, tau=1.0)
+    m64, lv64, t64, n64 = (a.double() for a in (mean, logvar, target, negatives))
+    logits = -torch.cat([gaussian_nll(m64, lv64, t64)[None], gaussian_nll(m64[None], lv64, n64[:, None])])
+    torch.testing.assert_close(reg.double(), torch.logsumexp(logits, dim=0), rtol=1e-4, atol=1e-3)

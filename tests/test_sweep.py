@@ -15,7 +15,7 @@ import pytest
 
 from sb3_uduc.envs import EnvSpecError
 from sb3_uduc.evaluation.aggregate import aggregate, format_csv, robust_auc_table, summarize
-from sb3_uduc.evaluation.algorithms import ALGORITHMS, UnknownAlgorithmError, resolve_hyperparams
+from sb3_uduc.evaluation.algorithms import ALGORITHMS, UnknownAlgorithmError, resolve_hyperparams, zoo_entry
 from sb3_uduc.evaluation.cells import CellStore, cell_key, eval_seed
 from sb3_uduc.evaluation.sweep import (
     SweepLockedError,
@@ -181,7 +181,9 @@ def test_sac_reference_gets_only_sac_kwargs():
         pytest.skip("SACWithModel not available yet")
     kwargs, steps = resolve_hyperparams("sac", "UDUC/WalkerStand-v0", variant="cpu")
     assert "model_loss" not in kwargs and "ensemble_size" not in kwargs
-    assert kwargs["policy_kwargs"] == {"net_arch": [256, 256]} and steps > 0
+    zoo = zoo_entry("UDUC/WalkerStand-v0", "cpu")
+    assert kwargs["policy_kwargs"] == zoo["policy_kwargs"] and kwargs["learning_rate"] == zoo["learning_rate"]
+    assert steps == zoo["n_timesteps"]
     mb, _ = resolve_hyperparams("uduc", "UDUC/WalkerStand-v0", variant="cpu")
     assert mb["model_loss"] == "uduc" and ALGORITHMS["uduc"].model_based
 

@@ -126,7 +126,10 @@ class CEMPlanner:
         self.deterministic_model = bool(deterministic_model)
         self.warm_start = bool(warm_start)
         self.generator = torch.Generator()
-        self.generator.manual_seed(int(seed) if seed is not None else int(torch.seed() % (2**63)))
+        if seed is None:
+            self.generator.seed()  # non-deterministic, without touching torch's global RNG
+        else:
+            self.generator.manual_seed(int(seed))
         self._plans: torch.Tensor | None = None  # [n_envs, H, A] warm-start means
 
     def reset(self, env_indices: np.ndarray | None = None) -> None:

@@ -110,9 +110,20 @@ def uduc_loss(
     n_neg = negatives.shape[0]
 
     positive = gaussian_nll(mean, logvar, target, reduction)  # [B, N]
-    # L_PE(theta_b; x_j) for every sample j: [J, B, N]
-    negative = gaussian_nll(mean.unsqueeze(0), logvar, negatives, reduction)
-    logits = torch.cat([positive.unsqueeze(0), negative], dim=0) / -tau  # [1 + J, B, N]
+    # L_PE(theta_b; x_j) = L_PE(theta_b; s') - scale * (2 <u_b, v_j> - <ivar_b, v_j^2>) with the residuals
+    # u_b = (mu_b - s') / var_b and v_j = x_j - s' (both small, so no cancellation). The log-sum-exp then works on
+    # (L_PE(s') - L_PE(x_j)) / tau, and the [J, B, N, D] broadcast is avoided when the rows are shared.
+    inv_var = torch.exp(-logvar).expand_as(mean)
+    u = (mean - target) * inv_var  # [B, N, D]
+    if negatives.shape[1] == 1 and target.dim() == 2:
+        v = negatives.squeeze(1) - target  # [J, N, D]
+        gap = 2.0 * torch.einsum("bnd,jnd->jbn", u, v) - torch.einsum("bnd,jnd->jbn", inv_var, v.square())
+    else:
+        v = negatives - target  # [J, B, N, D]
+        gap = (2.0 * u.unsqueeze(0) * v - inv_var.unsqueeze(0) * v.square()).sum(dim=-1)
+    scale = 1.0 / n_dims if reduction == "mean" else 1.0
+    relative = gap * (scale / tau)  # (L_PE(s') - L_PE(x_j)) / tau: [J, B, N]
+    logits = torch.cat([relative.new_zeros(1, n_members, n_rows), relative], dim=0)  # [1 + J, B, N]
     if not self_regularization:
         if n_neg != n_members:
             raise ValueError(
@@ -122,7 +133,7 @@ def uduc_loss(
         own = torch.eye(n_members, dtype=torch.bool, device=mean.device)  # [J, B]
         mask = torch.cat([torch.zeros(1, n_members, dtype=torch.bool, device=mean.device), own], dim=0)
         logits = logits.masked_fill(mask.unsqueeze(-1), float("-inf"))
-    regularizer = torch.logsumexp(logits, dim=0)  # [B, N]
+    regularizer = torch.logsumexp(logits, dim=0) - positive / tau  # [B, N]
     return positive + reg_coef * regularizer, regularizer
 
 

@@ -31,6 +31,7 @@ __all__ = [
     "load_model",
     "resolve_hyperparams",
     "validate_algorithms",
+    "zoo_entry",
 ]
 
 
@@ -137,8 +138,14 @@ def _sac_init_params() -> set[str]:
     return set(inspect.signature(SAC.__init__).parameters) - {"self", "env"}
 
 
-def _load_zoo(env_id: str, variant: str | None) -> dict[str, Any] | None:
-    """The zoo entry for ``env_id`` (a deep copy), or ``None`` when none exists."""
+def zoo_entry(env_id: str, variant: str | None) -> dict[str, Any] | None:
+    """The zoo entry for an environment (a fresh dict), or ``None`` when there is none.
+
+    :param env_id: environment ID (perturbed suite IDs use their nominal entry)
+    :param variant: zoo variant; ``None`` = the un-suffixed (paper) entry
+    :return: the entry, or ``None`` when the file has no entry for ``env_id`` and ``variant`` is ``None``
+    :raises ValueError: when a named ``variant`` does not exist
+    """
     try:
         from sb3_uduc.config import load_zoo_config
     except ImportError:
@@ -170,7 +177,7 @@ def resolve_hyperparams(
     :raises ValueError: when no training length is known or an override is not accepted
     """
     spec = get_algorithm(algo)
-    zoo = _load_zoo(env_id, variant)
+    zoo = zoo_entry(env_id, variant)
     if zoo is None:
         if spec.model_based:
             raise ValueError(

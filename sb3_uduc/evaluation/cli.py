@@ -22,7 +22,8 @@ from typing import Any
 __all__ = ["build_parser", "main"]
 
 _DEFAULT_HELP = (
-    "Without options this runs the DEFAULT sweep (--config default, about 15 minutes on 2 CPU cores): "
+    "Without options this runs the DEFAULT sweep (--config default; sized for roughly 15 minutes on 2 CPU "
+    "cores, ~15 min of CPU time): "
     "walker_stand, algorithms nll (MBPO), uduc (MBPO+UDUC) and sac (model-free SAC), 1 seed, the CPU-sized "
     "zoo entry (UDUC/WalkerStand-v0@cpu: 2x256 SAC nets, 1 update per step) trained for 1e4 steps, 5 values "
     "per parameter (linspace over Table 1's test ranges) and 5 episodes per value. --config paper is the paper's protocol: "
@@ -158,9 +159,14 @@ def _list(console: Any) -> None:
 
 
 def _default_out(cfg: Any, fingerprint: dict[str, Any]) -> Path:
+    """``results/eval/<task>-<config>-<hash>``; the hash covers the settings and the zoo entry, so a changed
+    setting or an edited zoo config starts a new folder, while more seeds or algorithms reuse the folder."""
     from sb3_uduc.envs import get_task
+    from sb3_uduc.evaluation.algorithms import zoo_entry
 
-    digest = hashlib.sha256(json.dumps(fingerprint, sort_keys=True).encode()).hexdigest()[:8]
+    zoo = zoo_entry(fingerprint["env_id"], cfg.zoo_variant) if not cfg.model_path else None
+    blob = json.dumps({"settings": fingerprint, "zoo": zoo}, sort_keys=True, default=str)
+    digest = hashlib.sha256(blob.encode()).hexdigest()[:8]
     return Path("results") / "eval" / f"{get_task(cfg.task).alias}-{Path(str(cfg.preset)).stem}-{digest}"
 
 
@@ -240,7 +246,11 @@ def main(argv: Sequence[str] | None = None) -> int:
     except (SweepMismatchError, SweepLockedError, ImportError) as exc:
         console.print(f"[red]error:[/red] {exc}")
         return 2
-    console.print(robust_auc_rich_table(result.auc, result.labels, result.params))
+    from sb3_uduc.envs import get_task
+
+    task = get_task(cfg.task)
+    headers = {p: task.params[p].short for p in result.params}
+    console.print(robust_auc_rich_table(result.auc, result.labels, result.params, headers))
     console.print(
         f"{result.n_done}/{result.n_cells} cells finished ({result.n_ran} in this run), "
         f"wall time {time.perf_counter() - start:.0f} s. Files: {out}/summary.csv, robust_auc.csv, curves.png, cells.jsonl"

@@ -477,7 +477,10 @@ def write_outputs(
 
 
 def robust_auc_rich_table(
-    auc: Sequence[Mapping[str, Any]], labels: Mapping[str, str], params: Sequence[str]
+    auc: Sequence[Mapping[str, Any]],
+    labels: Mapping[str, str],
+    params: Sequence[str],
+    headers: Mapping[str, str] | None = None,
 ) -> Any:
     """Robust-AUC per algorithm x parameter as a ``rich`` table (best per column in bold).
 
@@ -486,14 +489,15 @@ def robust_auc_rich_table(
     :param auc: Robust-AUC rows
     :param labels: algorithm -> label
     :param params: column order
+    :param headers: parameter -> column title (default: the parameter name)
     :return: a :class:`rich.table.Table`
     """
     from rich.table import Table
 
     table = Table(title="Robust-AUC (median curve; ± std over seeds)")
-    table.add_column("algorithm")
+    table.add_column("algorithm", no_wrap=True)
     for p in params:
-        table.add_column(p, justify="right")
+        table.add_column((headers or {}).get(p, p), justify="right")
     table.add_column("mean", justify="right")
     algos = list(dict.fromkeys(r["algo"] for r in auc))
     by = {(r["algo"], r["param"]): r for r in auc}
