@@ -205,6 +205,18 @@ def main(argv: list[str] | None = None) -> int:
         times = _interleaved(fns, args.rounds, args.seconds)
         best = {k: min(v) for k, v in times.items()}
         median = {k: statistics.median(v) for k, v in times.items()}
+
+        def paired(slow: str, fast: str, t: dict[str, list[float]] = times) -> float:
+            """Median over rounds of t[slow] / t[fast], timed back to back (robust to load changes)."""
+            return statistics.median(a / b for a, b in zip(t[slow], t[fast], strict=True))
+
+        ratios = {
+            "loop/ours": paired("loop", "ours"),
+            "mbrl/ours": paired("mbrl", "ours"),
+            "loop_fused/ours_fused": paired("loop_fused", "ours_fused"),
+            "mbrl_fused/ours_fused": paired("mbrl_fused", "ours_fused"),
+            "trainer_uduc/trainer_nll": paired("trainer_uduc", "trainer_nll"),
+        }
         _, train_flops = _matmul_flops(in_dim, out_dim, n_members, BATCH)
 
         # Prediction of 100k rows: grouped (one member per row) vs all members.
@@ -226,19 +238,20 @@ def main(argv: list[str] | None = None) -> int:
             "best_s": best,
             "median_s": median,
             "steps_per_s": {k: 1.0 / v for k, v in best.items()},
+            "paired_time_ratios": ratios,
             "gflops": {k: train_flops / best[k] / 1e9 for k in fns if not k.startswith("trainer")},
             "predict_100k_s": {k: min(v) for k, v in pred.items()},
             "predict_grouped_gflops": fwd_flops_grouped / min(pred["grouped"]) / 1e9,
         }
         results["cases"][str(n_members)] = case  # type: ignore[index]
-        ratio = best["trainer_uduc"] / best["trainer_nll"]
+        ratio = ratios["trainer_uduc/trainer_nll"]
         fr = {k: case["gflops"][k] / (mm / 1e9) for k in ("ours", "ours_fused")}  # type: ignore[index]
         rows_md.append(
             f"| {n_members} ({obs_dim}+{act_dim}) | "
             f"{1 / best['ours']:.1f} / {1 / best['loop']:.1f} / {1 / best['mbrl']:.1f} | "
-            f"{best['loop'] / best['ours']:.2f}x / {best['mbrl'] / best['ours']:.2f}x | "
+            f"{ratios['loop/ours']:.2f}x / {ratios['mbrl/ours']:.2f}x | "
             f"{1 / best['ours_fused']:.1f} / {1 / best['loop_fused']:.1f} / {1 / best['mbrl_fused']:.1f} | "
-            f"{best['loop_fused'] / best['ours_fused']:.2f}x / {best['mbrl_fused'] / best['ours_fused']:.2f}x | "
+            f"{ratios['loop_fused/ours_fused']:.2f}x / {ratios['mbrl_fused/ours_fused']:.2f}x | "
             f"{case['gflops']['ours']:.0f} ({fr['ours']:.0%}) / {case['gflops']['ours_fused']:.0f} "
             f"({fr['ours_fused']:.0%}) | {1 / best['trainer_nll']:.1f} / {1 / best['trainer_uduc']:.1f} | "
             f"{ratio:.2f} | {min(pred['grouped']) * 1e3:.0f} / {min(pred['all_members']) * 1e3:.0f} |"
@@ -256,7 +269,8 @@ def main(argv: list[str] | None = None) -> int:
     print()
     print(
         f"threads {torch.get_num_threads()}; large mm {mm / 1e9:.1f} GFLOP/s; load average {load_start[0]:.1f} -> "
-        f"{load_end[0]:.1f}; best of {args.rounds} interleaved rounds"
+        f"{load_end[0]:.1f}; steps/s and GFLOP/s: best of {args.rounds} interleaved rounds; ratios: median over "
+        "rounds of back-to-back time ratios"
     )
     print(
         "| B (obs+act) | steps/s ours / loop / mbrl-style (default Adam) | ours vs loop / vs mbrl-style | "

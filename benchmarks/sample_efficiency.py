@@ -6,7 +6,7 @@ runs ``--eval-episodes`` deterministic episodes on a separate env. Writes ``<out
 (one row per learner and evaluation), ``<out>/sample_efficiency.json`` (settings, wall times),
 ``<out>/sample_efficiency.png`` and SB3's ``<out>/evaluations_<learner>/evaluations.npz``.
 
-    python benchmarks/sample_efficiency.py                                   # the recorded run (~10-15 min)
+    python benchmarks/sample_efficiency.py                                   # the recorded run (~16 min, loaded)
     python benchmarks/sample_efficiency.py --steps 3000 --eval-freq 500      # a quick look
 """
 
@@ -117,10 +117,10 @@ def main() -> None:
     p.add_argument("--env", default="UDUC/WalkerStand-v0")
     p.add_argument("--variant", default="cpu")
     p.add_argument("--learners", nargs="+", default=list(LEARNERS), choices=list(LEARNERS))
-    p.add_argument("--steps", type=int, default=10_000, help="env steps per learner")
+    p.add_argument("--steps", type=int, default=8000, help="env steps per learner")
     p.add_argument("--learning-starts", type=int, default=None, help="override the entry's learning_starts")
     p.add_argument("--eval-freq", type=int, default=1000)
-    p.add_argument("--eval-episodes", type=int, default=3)
+    p.add_argument("--eval-episodes", type=int, default=2)
     p.add_argument("--seed", type=int, default=0)
     p.add_argument("--threads", type=int, default=1)
     p.add_argument("--no-progress", action="store_true")

@@ -260,6 +260,7 @@ def concat_samples(parts: list[ReplayBufferSamples]) -> ReplayBufferSamples:
     has_disc = [p.discounts is not None for p in parts]
     if any(has_disc) and not all(has_disc):
         raise ValueError("cannot mix n-step samples (with discounts) and 1-step samples")
+
     def cat(name: str) -> th.Tensor:
         return th.cat([getattr(p, name) for p in parts], dim=0)
 

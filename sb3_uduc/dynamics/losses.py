@@ -117,7 +117,10 @@ def uduc_loss(
     u = (mean - target) * inv_var  # [B, N, D]
     if negatives.shape[1] == 1 and target.dim() == 2:
         v = negatives.squeeze(1) - target  # [J, N, D]
-        gap = 2.0 * torch.einsum("bnd,jnd->jbn", u, v) - torch.einsum("bnd,jnd->jbn", inv_var, v.square())
+        # gap[j, b, n] = <[2 u_bn, -ivar_bn], [v_jn, v_jn^2]>: one bmm batched over rows.
+        member_side = torch.cat([2.0 * u, -inv_var], dim=-1).transpose(0, 1)  # [N, B, 2D]
+        sample_side = torch.cat([v, v.square()], dim=-1).permute(1, 2, 0)  # [N, 2D, J]
+        gap = torch.bmm(member_side, sample_side).permute(2, 1, 0)  # [J, B, N]
     else:
         v = negatives - target  # [J, B, N, D]
         gap = (2.0 * u.unsqueeze(0) * v - inv_var.unsqueeze(0) * v.square()).sum(dim=-1)

@@ -2,9 +2,10 @@
 
 The main study (:mod:`sb3_uduc.experiments.cartpole`) uses one noise level, ``tau = 1`` and the NLL reduction
 "mean". With a *fixed* member variance ``sigma^2`` the UDUC loss only sees prediction differences in units of
-``sigma`` (and of ``tau``; the "sum" reduction over the 4 state dims is the same as ``tau / 4``), so how far
-the members can drift apart in *parameter* space should grow with the noise level and with ``1/tau``. This
-script measures that directly, without the (expensive) CEM evaluation:
+``sigma`` (and of ``tau``; the "sum" reduction over the 4 state dims multiplies ``L_PE`` by 4: the contrast
+then acts as with ``tau / 4`` while the NLL term weighs 4x more), so how far the members can drift apart in
+*parameter* space should grow with the noise level. This script measures that directly, without the
+(expensive) CEM evaluation:
 
 1. per noise level, collect ``steps`` transitions on the nominal task with CEM-MPC on the true model
    (the same data for every variant);
