@@ -73,7 +73,7 @@ def test_uduc_members_disagree_more_away_from_the_data() -> None:
     """The paper's mechanism: same data, init, bootstrap and batches; only the loss differs (Eq. 3, lambda = tau = 1).
 
     Measured on this machine (seed 0): NLL OOD disagreement ~0.34 vs UDUC ~0.80 (2.3x) with in-distribution MSE
-    0.00265 vs 0.00266 (noise variance 0.0025).
+    0.00265 for both (noise variance 0.0025). Other seeds and B = 5 give weaker ratios (see README).
     """
     rng = np.random.default_rng(0)
 
@@ -183,7 +183,9 @@ def test_target_update_per_step_and_per_round() -> None:
 def test_best_weights_are_restored_and_elites_selected() -> None:
     obs, act, next_obs, reward = _toy(400, seed=4)
     ens = _small(ensemble_size=4)
-    trainer = EnsembleTrainer(ens, loss="nll", lr=1e-2, batch_size=32, max_epochs=15, patience=100, num_elites=2, seed=0)
+    trainer = EnsembleTrainer(
+        ens, loss="nll", lr=1e-2, batch_size=32, max_epochs=15, patience=100, num_elites=2, seed=0
+    )
     info = trainer.fit(obs, act, next_obs, reward)
     assert int(ens.elite_mask.sum()) == 2
     assert info["holdout_mse"] < 0.1

@@ -45,8 +45,10 @@ def gaussian_nll(mean: Tensor, logvar: Tensor, target: Tensor, reduction: str = 
     :return: the loss with the last dimension reduced, e.g. ``[B, N]``.
     """
     _check_reduction(reduction)
-    inv_var = torch.exp(-logvar)
-    per_dim = (mean - target).square() * inv_var + logvar
+    diff = mean - target
+    per_dim = (
+        diff * torch.exp(-logvar) * diff + logvar
+    )  # same op order as in uduc_loss (bit-equal at lambda=0)
     return _reduce(per_dim, reduction)
 
 
@@ -109,12 +111,12 @@ def uduc_loss(
         negatives = negatives.unsqueeze(1)  # the same samples for every member
     n_neg = negatives.shape[0]
 
-    positive = gaussian_nll(mean, logvar, target, reduction)  # [B, N]
     # L_PE(theta_b; x_j) = L_PE(theta_b; s') - scale * (2 <u_b, v_j> - <ivar_b, v_j^2>) with the residuals
     # u_b = (mu_b - s') / var_b and v_j = x_j - s' (both small, so no cancellation). The log-sum-exp then works on
     # (L_PE(s') - L_PE(x_j)) / tau, and the [J, B, N, D] broadcast is avoided when the rows are shared.
     inv_var = torch.exp(-logvar).expand_as(mean)
     u = (mean - target) * inv_var  # [B, N, D]
+    positive = _reduce(u * (mean - target) + logvar, reduction)  # L_PE(theta_b; s'), as gaussian_nll: [B, N]
     if negatives.shape[1] == 1 and target.dim() == 2:
         v = negatives.squeeze(1) - target  # [J, N, D]
         # gap[j, b, n] = <[2 u_bn, -ivar_bn], [v_jn, v_jn^2]>: one bmm batched over rows.

@@ -290,7 +290,7 @@ class EnsembleTrainer:
                 self_regularization=self.self_regularization,
                 reduction=self.nll_reduction,
             )
-            nll = gaussian_nll(mean.detach(), logvar.detach(), y, self.nll_reduction)
+            nll = (per_row - self.reg_coef * reg).detach()  # the L_PE(s') part
             reg_value = (w * reg.detach()).mean(dim=1)
         else:
             per_row = gaussian_nll(mean, logvar, y, self.nll_reduction)
