@@ -199,6 +199,23 @@ def test_best_weights_are_restored_and_elites_selected() -> None:
         assert torch.equal(p, q.detach())
 
 
+def test_small_gains_accumulate_over_rounds() -> None:
+    """Rounds whose gain is below ``improvement_threshold`` still keep their (better) weights.
+
+    With a tiny learning rate every round improves the holdout MSE by far less than the 50% threshold, so
+    each round stops after ``patience`` epochs; the gains must nevertheless add up across rounds (MBPO refits
+    the model every 250 env steps, and a round that reverted to its starting weights would never learn).
+    """
+    obs, act, next_obs, reward = _toy(600, seed=7)
+    ens = _small(ensemble_size=3)
+    trainer = EnsembleTrainer(
+        ens, loss="nll", lr=2e-3, batch_size=64, patience=1, improvement_threshold=0.5, seed=0
+    )
+    start = trainer.fit(obs, act, next_obs, reward, max_epochs=1)["holdout_mse"]
+    mses = [trainer.fit(obs, act, next_obs, reward)["holdout_mse"] for _ in range(8)]
+    assert mses[-1] < 0.7 * start, f"holdout MSE {start:.4f} -> {mses}: small gains were thrown away"
+
+
 def test_non_finite_inputs_are_named() -> None:
     obs, act, next_obs, reward = _toy(50, seed=5)
     trainer = EnsembleTrainer(_small(), loss="nll")

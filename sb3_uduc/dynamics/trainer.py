@@ -97,7 +97,7 @@ class EnsembleTrainer:
     remaining rows and trains with Adam on mini-batches of ``batch_size`` rows per member until the holdout
     score (``holdout_metric``) has not improved by a relative ``improvement_threshold`` for ``patience``
     epochs (or ``max_epochs`` / ``max_steps`` are reached). Each member's best weights (by its own holdout
-    score) are restored at the end; ``num_elites`` optionally picks the best members for random-member
+    score, any improvement counts; the threshold only drives early stopping) are restored at the end; ``num_elites`` optionally picks the best members for random-member
     prediction.
 
     Bootstrap (``bootstrap``):
@@ -127,7 +127,8 @@ class EnsembleTrainer:
     :param holdout_ratio: fraction of rows held out for early stopping.
     :param max_holdout: cap on the number of holdout rows.
     :param patience: epochs without improvement before stopping.
-    :param improvement_threshold: relative improvement of a member's holdout score that counts.
+    :param improvement_threshold: relative holdout improvement that resets the patience counter (any
+        improvement, however small, still updates the kept best weights).
     :param max_epochs: cap on epochs per :meth:`fit` (``None``: until early stopping).
     :param max_steps: cap on gradient steps per :meth:`fit` (``None``: no cap).
     :param num_elites: number of elite members kept for random-member prediction (``None``: all).
@@ -469,16 +470,22 @@ class EnsembleTrainer:
                     bar.update(task_id, advance=1, description=f"model ({self.loss}) epoch {epoch}")
                 if n_holdout > 0:
                     score = self.evaluate(x_hold, y_hold)[self.holdout_metric]
-                    improved = (best_score - score) / best_score.abs().clamp_min(
+                    # Any gain is kept (checkpoint); only a gain above the relative threshold resets the
+                    # patience counter. Requiring the threshold for the checkpoint too would restore the
+                    # round's starting weights whenever a round gains < 1%, and a model refitted every 250
+                    # env steps with few gradient steps per round would then never accumulate learning.
+                    better = score < best_score
+                    significant = (best_score - score) / best_score.abs().clamp_min(
                         1e-12
                     ) > self.improvement_threshold
-                    if bool(improved.any()):
-                        mask = improved.view(-1, 1, 1)
+                    if bool(better.any()):
+                        mask = better.view(-1, 1, 1)
                         best_params = [
                             torch.where(mask, p.detach(), bp)
                             for p, bp in zip(params, best_params, strict=True)
                         ]
-                        best_score = torch.where(improved, score, best_score)
+                        best_score = torch.where(better, score, best_score)
+                    if bool(significant.any()):
                         epochs_since_update = 0
                     else:
                         epochs_since_update += 1
