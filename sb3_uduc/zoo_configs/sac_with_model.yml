@@ -80,11 +80,9 @@ UDUC/WalkerStand-v0@cpu: &walker_cpu
   buffer_size: 100000
   policy_kwargs: "dict(net_arch=[256, 256])"
   # Model training on a CPU budget (not the paper's): at most 50 gradient steps per model update (the
-  # ensemble is warm-started, so training accumulates), a larger lr, and every holdout improvement kept
-  # (the trainer's default 1% threshold discards the slow progress of short fits).
+  # ensemble is warm-started and every holdout gain is kept, so training accumulates) and a larger lr.
   model_max_steps: 50
   model_lr: !!float 1e-3
-  trainer_kwargs: {improvement_threshold: 0.0}
 
 UDUC/WalkerWalk-v0@cpu:
   <<: *walker_cpu
