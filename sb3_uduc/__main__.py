@@ -23,7 +23,12 @@ def main(argv: Sequence[str] | None = None) -> int:
     args = list(sys.argv[1:] if argv is None else argv)
     if not args or args[0] in ("-h", "--help") or args[0] not in COMMANDS:
         lines = [f"  {name:<9} {help_}" for name, (_, help_) in COMMANDS.items()]
-        msg = "usage: python -m sb3_uduc {" + ",".join(COMMANDS) + "} [options]\n\ncommands:\n" + "\n".join(lines)
+        msg = (
+            "usage: python -m sb3_uduc {"
+            + ",".join(COMMANDS)
+            + "} [options]\n\ncommands:\n"
+            + "\n".join(lines)
+        )
         if args and args[0] not in ("-h", "--help"):
             print(f"unknown command {args[0]!r}; valid commands: {', '.join(COMMANDS)}\n", file=sys.stderr)
             print(msg, file=sys.stderr)
