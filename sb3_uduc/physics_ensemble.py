@@ -4,7 +4,7 @@ Member ``b`` is ``f_b(s' | s, a) = N(cartpole_step(s, a; m_b, l_b), noise_std^2 
 ``UDUC/CartpoleBalance-v0`` (:func:`sb3_uduc.envs.cartpole.cartpole_step`, in torch) with its own learnable
 pole mass ``m_b`` and FULL pole length ``l_b`` (learned as ``log m_b``, ``log l_b`` so they stay positive), and
 the task's fixed process noise as its (not learned) variance. It follows the ``ProbabilisticEnsemble.predict``
-contract of INTERFACES.md, so :class:`~sb3_uduc.control.cem.CEMPlanner` can drive it.
+contract of docs/ARCHITECTURE.md, so :class:`~sb3_uduc.control.cem.CEMPlanner` can drive it.
 
 :class:`PhysicsEnsembleTrainer` fits it with the shared losses of :mod:`sb3_uduc.dynamics.losses`:
 ``"nll"`` (:func:`gaussian_nll`, the paper's "ensemble") or ``"uduc"`` (:func:`uduc_loss`: temperature ``tau``,

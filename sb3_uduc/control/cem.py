@@ -32,7 +32,7 @@ __all__ = ["CEMPlanner", "EnsembleDynamics"]
 
 
 class EnsembleDynamics(Protocol):
-    """What the planner needs from a model (the ``ProbabilisticEnsemble.predict`` contract of INTERFACES.md)."""
+    """What the planner needs from a model (the ``ProbabilisticEnsemble.predict`` contract of docs/ARCHITECTURE.md)."""
 
     @property
     def ensemble_size(self) -> int:

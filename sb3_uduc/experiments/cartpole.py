@@ -139,7 +139,7 @@ class StudyConfig:
     :param workers: worker processes (1 = run in this process)
     """
 
-    seeds: tuple[int, ...] = (0, 1, 2)
+    seeds: tuple[int, ...] = (0, 1)
     eval_episodes: int = 1
     grid_points: int = 20
     methods: tuple[str, ...] = METHODS
@@ -857,7 +857,7 @@ def _parser() -> argparse.ArgumentParser:
     )
     p.add_argument("--quick", action="store_true", help="tiny smoke configuration (~1 minute)")
     p.add_argument("--out", type=Path, default=Path("results/cartpole"), help="output folder")
-    p.add_argument("--seeds", type=int, nargs="+", help="training seeds (default 0 1 2)")
+    p.add_argument("--seeds", type=int, nargs="+", help="training seeds (default 0 1; RESULTS.md used 0 1 2)")
     p.add_argument("--episodes", type=int, help="evaluation episodes per seed and tested value (default 1)")
     p.add_argument("--grid-points", type=int, help="tested values per parameter (default 20)")
     p.add_argument("--methods", nargs="+", choices=METHODS, help="compared methods")
