@@ -32,18 +32,6 @@ _DEFAULT_HELP = (
 )
 
 
-def _parse_hyperparams(items: Sequence[str]) -> dict[str, Any]:
-    import yaml
-
-    out: dict[str, Any] = {}
-    for item in items:
-        key, sep, value = item.partition("=")
-        if not sep or not key:
-            raise ValueError(f"--hyperparams expects key=value items, got {item!r}")
-        out[key.strip()] = yaml.safe_load(value)
-    return out
-
-
 def build_parser() -> argparse.ArgumentParser:
     """The argument parser of ``python -m sb3_uduc eval``.
 
@@ -194,6 +182,7 @@ def main(argv: Sequence[str] | None = None) -> int:
         run_sweep,
         sweep_fingerprint,
     )
+    from sb3_uduc.train import parse_hyperparams
 
     try:
         if args.model is not None and args.env is None:
@@ -211,7 +200,7 @@ def main(argv: Sequence[str] | None = None) -> int:
             params=args.params,
             timesteps=args.timesteps,
             zoo_variant=args.variant,
-            hyperparams=_parse_hyperparams(args.hyperparams) if args.hyperparams else None,
+            hyperparams=parse_hyperparams(args.hyperparams) if args.hyperparams else None,
             eval_seed=args.eval_seed,
             range_convention=args.range_convention,
             model_path=args.model,
