@@ -170,7 +170,7 @@ def resolve_hyperparams(
 
     :param algo: registry name
     :param env_id: nominal training environment ID (the zoo key)
-    :param variant: zoo config variant (e.g. ``"paper"``); ``None`` = the default (CPU-sized) entry
+    :param variant: zoo config variant (e.g. ``"paper"``); ``None`` = the un-suffixed (paper) entry (the presets name ``"cpu"`` or ``"paper"`` explicitly)
     :param overrides: keyword arguments applied last (``--hyperparams``)
     :param timesteps: training steps; ``None`` = the zoo entry's ``n_timesteps``
     :return: ``(kwargs, n_timesteps)``; ``kwargs`` includes ``policy`` and is JSON-serializable
