@@ -111,6 +111,10 @@ def _make_env(env_id: str) -> gym.Env:
     return make_env(env_id)
 
 
+#: Rows per policy forward pass during model rollouts (see ``SACWithModel._policy_fn``).
+_POLICY_CHUNK_ROWS = 16384
+
+
 class SACWithModel(SAC):
     """Soft Actor-Critic trained on model rollouts of a probabilistic ensemble (MBPO; UDUC paper Alg. 1 / 3).
 
@@ -444,7 +448,13 @@ class SACWithModel(SAC):
         def act(obs: th.Tensor) -> th.Tensor:
             if vec_norm is not None:
                 obs = th.as_tensor(vec_norm.normalize_obs(obs.cpu().numpy()), device=self.device)
-            return policy._predict(obs, deterministic=False)
+            if len(obs) <= _POLICY_CHUNK_ROWS:
+                return policy._predict(obs, deterministic=False)
+            # Chunked: the hidden activations of 100k rows (100 MB per layer) do not fit in cache; measured
+            # on 2 CPU cores, a 2x256 actor on 100k rows takes 0.34-0.72 s in one call, 0.19-0.22 s in chunks.
+            return th.cat(
+                [policy._predict(chunk, deterministic=False) for chunk in obs.split(_POLICY_CHUNK_ROWS)]
+            )
 
         return act
 

@@ -72,18 +72,19 @@ def test_logvar_is_softly_bounded() -> None:
     torch.testing.assert_close(penalty, 0.01 * (ens.max_logvar - ens.min_logvar).sum(dim=(1, 2)))
 
 
-@pytest.mark.parametrize("use_target", [False, True])
-def test_grouped_predict_equals_full_computation(use_target: bool) -> None:
+@pytest.mark.parametrize(("use_target", "n_rows"), [(False, 301), (True, 301), (False, 2 * B * 4096 + 77)])
+def test_grouped_predict_equals_full_computation(use_target: bool, n_rows: int) -> None:
+    """Grouped prediction equals the all-member computation (the last case spans several row chunks)."""
     ens = _ensemble()
     ens.update_target(0.0)
     with torch.no_grad():  # make the targets differ from theta
         for t in ens.target_parameters():
             t.mul_(0.5)
-    obs, act = _data(301)
-    member_idx = torch.randint(B, (301,), generator=torch.Generator().manual_seed(3))
+    obs, act = _data(n_rows)
+    member_idx = torch.randint(B, (n_rows,), generator=torch.Generator().manual_seed(3))
     next_obs, reward = ens.predict(obs, act, member_idx=member_idx, use_target=use_target, deterministic=True)
     mean, _ = ens.members_distribution(obs, act, use_target=use_target)
-    rows = torch.arange(301)
+    rows = torch.arange(n_rows)
     torch.testing.assert_close(next_obs, obs + mean[member_idx, rows, :OBS], rtol=1e-5, atol=1e-5)
     torch.testing.assert_close(reward, mean[member_idx, rows, OBS], rtol=1e-5, atol=1e-5)
     # A subset of members (compacted weights) gives the same rows.
