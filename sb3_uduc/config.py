@@ -196,15 +196,27 @@ def parse_policy_kwargs(value: str | Mapping[str, Any] | None) -> dict[str, Any]
     return dict(out)
 
 
+def describe_unknown(unknown: list[str], valid: list[str] | tuple[str, ...]) -> str:
+    """``'lr' (did you mean 'model_lr'?), 'foo'``: unknown names, each with its closest valid name if any.
+
+    :param unknown: the unknown names
+    :param valid: the valid names
+    :return: the comma-separated description
+    """
+    hints = []
+    for key in unknown:
+        close = difflib.get_close_matches(key, list(valid), n=1)
+        hints.append(f"{key!r}" + (f" (did you mean {close[0]!r}?)" if close else ""))
+    return ", ".join(hints)
+
+
 def _convert(entry: dict[str, Any], where: str) -> dict[str, Any]:
     valid = valid_config_keys()
     unknown = sorted(set(entry) - set(valid))
     if unknown:
-        hints = []
-        for key in unknown:
-            close = difflib.get_close_matches(key, valid, n=1)
-            hints.append(f"{key!r}" + (f" (did you mean {close[0]!r}?)" if close else ""))
-        raise ZooConfigError(f"{where}: unknown key(s) {', '.join(hints)}; valid keys: {', '.join(valid)}")
+        raise ZooConfigError(
+            f"{where}: unknown key(s) {describe_unknown(unknown, valid)}; valid keys: {', '.join(valid)}"
+        )
     out = dict(entry)
     if "n_timesteps" in out:
         try:

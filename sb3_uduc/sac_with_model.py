@@ -264,14 +264,11 @@ class SACWithModel(SAC):
         valid = cls.valid_kwargs()
         unknown = sorted(set(kwargs) - set(valid))
         if unknown:
-            import difflib
+            from sb3_uduc.config import describe_unknown
 
-            hints = []
-            for key in unknown:
-                close = difflib.get_close_matches(key, valid, n=1)
-                hints.append(f"{key!r}" + (f" (did you mean {close[0]!r}?)" if close else ""))
             raise UnknownOptionError(
-                f"SACWithModel got unknown option(s) {', '.join(hints)}; valid options: {', '.join(valid)}"
+                f"SACWithModel got unknown option(s) {describe_unknown(unknown, valid)}; "
+                f"valid options: {', '.join(valid)}"
             )
 
     @staticmethod
