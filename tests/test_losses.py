@@ -7,7 +7,14 @@ import math
 import pytest
 import torch
 
-from sb3_uduc.dynamics.losses import LOSS_NAMES, fdiv_regularizer, gaussian_nll, l2_penalty, uduc_loss
+from sb3_uduc.dynamics.losses import (
+    LOSS_NAMES,
+    _contrast_gap,
+    fdiv_regularizer,
+    gaussian_nll,
+    l2_penalty,
+    uduc_loss,
+)
 
 
 def _inputs(n_members: int = 4, n: int = 6, d: int = 3, seed: int = 0) -> tuple[torch.Tensor, ...]:
@@ -95,6 +102,38 @@ def test_per_member_negatives_match_shared_ones() -> None:
     full = uduc_loss(mean, logvar, target.expand(4, 6, 3), negatives[:, None].expand(4, 4, 6, 3), tau=0.7)
     torch.testing.assert_close(shared[0], full[0])
     torch.testing.assert_close(shared[1], full[1])
+
+
+@pytest.mark.parametrize("n_rows", [1, 7, 12, 40, 256])  # row blocks of 1, 1, 4, 8, 8
+def test_contrast_gap_matches_einsum_values_and_gradients(n_rows: int) -> None:
+    g = torch.Generator().manual_seed(n_rows)
+    u = torch.randn(5, n_rows, 6, generator=g, dtype=torch.float64, requires_grad=True)
+    inv_var = torch.rand(5, n_rows, 6, generator=g, dtype=torch.float64, requires_grad=True)
+    v = torch.randn(3, n_rows, 6, generator=g, dtype=torch.float64)
+    out = _contrast_gap(u, inv_var, v)
+    expected = 2.0 * torch.einsum("bnk,jnk->jbn", u, v) - torch.einsum("bnk,jnk->jbn", inv_var, v.square())
+    torch.testing.assert_close(out, expected)
+    weight = torch.randn(out.shape, generator=g, dtype=torch.float64)
+    grads = torch.autograd.grad((out * weight).sum(), (u, inv_var))
+    expected_grads = torch.autograd.grad((expected * weight).sum(), (u, inv_var))
+    for got, want in zip(grads, expected_grads, strict=True):
+        torch.testing.assert_close(got, want)
+
+
+@pytest.mark.parametrize("n_rows", [9, 64])
+def test_shared_row_fast_path_matches_per_member_path_with_gradients(n_rows: int) -> None:
+    mean, logvar, target, negatives = _inputs(n_members=5, n=n_rows, d=4, seed=1)
+    grads = []
+    for shared in (True, False):
+        m, lv = mean.clone().requires_grad_(), logvar.clone().requires_grad_()
+        if shared:
+            total, _ = uduc_loss(m, lv, target, negatives, tau=0.5, reg_coef=0.3)
+        else:
+            t_full, n_full = target.expand(5, n_rows, 4), negatives[:, None].expand(5, 5, n_rows, 4)
+            total, _ = uduc_loss(m, lv, t_full, n_full, tau=0.5, reg_coef=0.3)
+        grads.append((total, *torch.autograd.grad(total.sum(), (m, lv))))
+    for fast, slow in zip(*grads, strict=True):
+        torch.testing.assert_close(fast, slow)
 
 
 def test_gradients_reach_theta_not_target_network_nor_samples() -> None:

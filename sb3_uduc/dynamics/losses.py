@@ -31,6 +31,44 @@ def _reduce(values: Tensor, reduction: str) -> Tensor:
     return values.mean(dim=-1) if reduction == "mean" else values.sum(dim=-1)
 
 
+#: Rows per block in :func:`_contrast_gap` (one GEMM per block of rows).
+_ROW_BLOCK = 8
+
+
+def _row_blocks(t: Tensor, k: int) -> Tensor:
+    """``[M, N, K]`` -> ``[N / k, M k, K]``: block ``i`` stacks rows ``i k .. i k + k - 1`` of every ``m``."""
+    m, n, width = t.shape
+    return t.reshape(m, n // k, k, width).transpose(0, 1).reshape(n // k, m * k, width)
+
+
+def _contrast_gap(u: Tensor, inv_var: Tensor, v: Tensor) -> Tensor:
+    """``gap[j, b, n] = 2 <u[b, n], v[j, n]> - <inv_var[b, n], v[j, n]^2>`` for shared rows.
+
+    Per row ``n`` this is a ``[B, D] x [D, J]`` product. A bmm batched over the ``N`` rows dispatches ``N``
+    tiny GEMMs (slow on CPU) and a ``[J, B, N, D]`` broadcast moves ``J`` times the memory. Instead the rows
+    are taken in blocks of ``k``: one ``[B k, D] x [D, J k]`` GEMM per block gives every (member row, sample
+    row) pair of the block, and the ``k`` matching pairs are read off its block diagonal (``k`` times the tiny
+    FLOPs, ``N / k`` GEMMs). At B = 5 / 7 the UDUC loss (forward and backward) is 1.5-2.5x faster this way.
+
+    :param u: ``[B, N, D]``.
+    :param inv_var: ``[B, N, D]``.
+    :param v: ``[J, N, D]``.
+    :return: ``[J, B, N]``.
+    """
+    n_members, n_rows, _ = u.shape
+    n_samples = v.shape[0]
+    k = _ROW_BLOCK
+    while n_rows % k:
+        k //= 2
+    v_blocks = _row_blocks(v, k)
+    pairs = torch.bmm(_row_blocks(u, k), v_blocks.transpose(1, 2))
+    pairs = torch.baddbmm(
+        pairs, _row_blocks(inv_var, k), v_blocks.square().transpose(1, 2), beta=2.0, alpha=-1.0
+    )
+    diagonal = torch.diagonal(pairs.view(n_rows // k, n_members, k, n_samples, k), dim1=2, dim2=4)
+    return diagonal.permute(2, 1, 0, 3).reshape(n_samples, n_members, n_rows)
+
+
 def gaussian_nll(mean: Tensor, logvar: Tensor, target: Tensor, reduction: str = "mean") -> Tensor:
     """Negative log-likelihood of a diagonal Gaussian without constants (Eq. 1 of the paper).
 
@@ -113,16 +151,13 @@ def uduc_loss(
 
     # L_PE(theta_b; x_j) = L_PE(theta_b; s') - scale * (2 <u_b, v_j> - <ivar_b, v_j^2>) with the residuals
     # u_b = (mu_b - s') / var_b and v_j = x_j - s' (both small, so no cancellation). The log-sum-exp then works on
-    # (L_PE(s') - L_PE(x_j)) / tau, and the [J, B, N, D] broadcast is avoided when the rows are shared.
+    # (L_PE(s') - L_PE(x_j)) / tau.
     inv_var = torch.exp(-logvar).expand_as(mean)
     u = (mean - target) * inv_var  # [B, N, D]
     positive = _reduce(u * (mean - target) + logvar, reduction)  # L_PE(theta_b; s'), as gaussian_nll: [B, N]
     if negatives.shape[1] == 1 and target.dim() == 2:
         v = negatives.squeeze(1) - target  # [J, N, D]
-        # gap[j, b, n] = <[2 u_bn, -ivar_bn], [v_jn, v_jn^2]>: one bmm batched over rows.
-        member_side = torch.cat([2.0 * u, -inv_var], dim=-1).transpose(0, 1)  # [N, B, 2D]
-        sample_side = torch.cat([v, v.square()], dim=-1).permute(1, 2, 0)  # [N, 2D, J]
-        gap = torch.bmm(member_side, sample_side).permute(2, 1, 0)  # [J, B, N]
+        gap = _contrast_gap(u, inv_var, v)  # [J, B, N]
     else:
         v = negatives - target  # [J, B, N, D]
         gap = (2.0 * u.unsqueeze(0) * v - inv_var.unsqueeze(0) * v.square()).sum(dim=-1)
