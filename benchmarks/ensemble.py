@@ -11,10 +11,13 @@ Prints, in one run:
   time ratio;
 - ``predict`` time for 100k rows (one random member per row, grouped) vs computing all B members.
 
-Timings are interleaved over several rounds and the best round is reported (the development machine is shared,
-so the median is printed too). Usage::
+Timing: the development machine is a shared 2-vCPU VM whose speed drifts by up to 2x within seconds (the large
+mm alone ranged 144-328 GFLOP/s in one minute). So every implementation, and the large mm, is called once per
+iteration (in a shuffled order), for ``--iters`` iterations, and each call is timed on its own: drifts hit all of them alike.
+Reported per implementation: the median call time (and the 10th percentile, "p10"); ratios and FLOP/s fractions
+are medians over iterations of the ratio within the iteration. Usage::
 
-    python benchmarks/ensemble.py [--threads N] [--rounds 5] [--seconds 0.6] [--out results/benchmarks/ensemble.json]
+    python benchmarks/ensemble.py [--threads N] [--iters 150] [--malloc tuned|default] [--out FILE.json]
 """
 
 from __future__ import annotations
@@ -23,6 +26,7 @@ import argparse
 import itertools
 import json
 import os
+import random
 import statistics
 import time
 from collections.abc import Callable
@@ -32,6 +36,7 @@ import torch
 import torch.nn.functional as F
 from torch import nn
 
+from sb3_uduc.allocator import tune_malloc
 from sb3_uduc.dynamics import EnsembleTrainer, ProbabilisticEnsemble, gaussian_nll
 
 HIDDEN = (200, 200, 200, 200)
@@ -96,26 +101,27 @@ class MbrlStyleEnsemble(nn.Module):
 
 
 # ---------------------------------------------------------------------- timing helpers
-def _time_calls(fn: Callable[[], object], seconds: float) -> float:
-    """Seconds per call of ``fn`` over about ``seconds`` of wall time."""
-    n, start = 0, time.perf_counter()
-    while True:
-        fn()
-        n += 1
-        elapsed = time.perf_counter() - start
-        if elapsed >= seconds and n >= 3:
-            return elapsed / n
-
-
-def _interleaved(fns: dict[str, Callable[[], object]], rounds: int, seconds: float) -> dict[str, list[float]]:
-    for fn in fns.values():  # warm-up
-        for _ in range(3):
+def _alternating(fns: dict[str, Callable[[], object]], iters: int, warmup: int = 5) -> dict[str, list[float]]:
+    """Seconds per call of every ``fn``: each iteration calls every ``fn`` once (shuffled order), timing each."""
+    for fn in fns.values():
+        for _ in range(warmup):
             fn()
     times: dict[str, list[float]] = {k: [] for k in fns}
-    for _ in range(rounds):
-        for name, fn in fns.items():
-            times[name].append(_time_calls(fn, seconds))
+    order = list(fns)
+    shuffler = random.Random(0)
+    for _ in range(iters):
+        # A fresh order every iteration: whichever call follows the large mm finds cold caches, and no
+        # implementation should always be that one.
+        shuffler.shuffle(order)
+        for name in order:
+            start = time.perf_counter()
+            fns[name]()
+            times[name].append(time.perf_counter() - start)
     return times
+
+
+def _p10(values: list[float]) -> float:
+    return sorted(values)[len(values) // 10]
 
 
 def _matmul_flops(in_dim: int, out_dim: int, n_members: int, rows: int) -> tuple[float, float]:
@@ -127,10 +133,12 @@ def _matmul_flops(in_dim: int, out_dim: int, n_members: int, rows: int) -> tuple
     return fwd, train
 
 
-def _mm_rate(rounds: int, seconds: float, size: int = 2048) -> float:
+MM_SIZE = 2048
+
+
+def _mm_call(size: int = MM_SIZE) -> Callable[[], object]:
     a, b = torch.randn(size, size), torch.randn(size, size)
-    times = _interleaved({"mm": lambda: torch.mm(a, b)}, rounds, seconds)["mm"]
-    return 2.0 * size**3 / min(times)
+    return lambda: torch.mm(a, b)
 
 
 def _nll_step(
@@ -157,24 +165,50 @@ def _trainer_step(trainer: EnsembleTrainer, x: torch.Tensor, y: torch.Tensor) ->
 
 
 # ---------------------------------------------------------------------- main
+def _matmul_chain(model: ProbabilisticEnsemble, x: torch.Tensor) -> Callable[[], None]:
+    """The step's GEMMs alone (same shapes, forward and backward; no bias, SiLU, loss or optimizer)."""
+    weights = [w.detach().clone().requires_grad_() for w in model.weights]
+
+    def step() -> None:
+        h = x
+        for w in weights:
+            h = torch.bmm(h, w)
+        for w in weights:
+            w.grad = None
+        h.sum().backward()
+
+    return step
+
+
 def main(argv: list[str] | None = None) -> int:
     parser = argparse.ArgumentParser(description=__doc__.split("\n\n")[0])
     parser.add_argument("--threads", type=int, default=None, help="torch threads (default: torch's default)")
-    parser.add_argument("--rounds", type=int, default=5, help="interleaved timing rounds (best is reported)")
-    parser.add_argument("--seconds", type=float, default=0.6, help="seconds per timing window")
+    parser.add_argument("--iters", type=int, default=150, help="iterations (every implementation once each)")
+    parser.add_argument(
+        "--malloc",
+        choices=("tuned", "default"),
+        default="tuned",
+        help="tuned: sb3_uduc.tune_malloc() first, as the sb3-uduc command-line tools do; default: glibc's own",
+    )
     parser.add_argument("--out", type=Path, default=Path("results/benchmarks/ensemble.json"))
     args = parser.parse_args(argv)
     if args.threads is not None:
         torch.set_num_threads(args.threads)
+    if args.malloc == "tuned" and not tune_malloc():
+        print("note: not glibc, malloc left as it is")
     torch.manual_seed(0)
     load_start = os.getloadavg()
     print(
-        f"torch {torch.__version__}, {torch.get_num_threads()} threads, {os.cpu_count()} CPUs, load {load_start}"
+        f"torch {torch.__version__}, {torch.get_num_threads()} threads, {os.cpu_count()} CPUs, "
+        f"malloc {args.malloc}, load {load_start}"
     )
-
-    mm = _mm_rate(args.rounds, args.seconds)
-    print(f"large torch.mm (2048^3): {mm / 1e9:.1f} GFLOP/s")
-    results: dict[str, object] = {"threads": torch.get_num_threads(), "mm_gflops": mm / 1e9, "cases": {}}
+    mm_flops = 2.0 * MM_SIZE**3
+    results: dict[str, object] = {
+        "threads": torch.get_num_threads(),
+        "iters": args.iters,
+        "malloc": args.malloc,
+        "cases": {},
+    }
     rows_md = []
     for n_members, (obs_dim, act_dim) in CASES.items():
         in_dim, out_dim = obs_dim + act_dim, obs_dim + 1
@@ -183,14 +217,14 @@ def main(argv: list[str] | None = None) -> int:
         ours = ProbabilisticEnsemble(obs_dim, act_dim, n_members, HIDDEN, device="cpu")
         loop = LoopEnsemble(in_dim, out_dim, n_members)
         mbrl = MbrlStyleEnsemble(in_dim, out_dim, n_members)
-        # Same optimizer for the three layer implementations: torch's default Adam.
         # The three layer implementations get the same optimizer: torch's default Adam (a per-tensor loop on
         # CPU, as a user would write it) and the fused Adam kernel (what EnsembleTrainer uses).
-        fns = {}
+        fns: dict[str, Callable[[], object]] = {"mm": _mm_call()}
         for name, model in (("ours", ours), ("loop", loop), ("mbrl", mbrl)):
             fns[name] = _nll_step(model, torch.optim.Adam(model.parameters(), lr=3e-4), x, y)
             fused = torch.optim.Adam(model.parameters(), lr=3e-4, fused=True)
             fns[name + "_fused"] = _nll_step(model, fused, x, y)
+        fns["matmuls_only"] = _matmul_chain(ours, x)
         # Full trainer steps (fused Adam, finite checks, grad norm, per-step Polyak), shared rows (the default).
         xs, ys = x[0], y[0]
         for loss in ("nll", "uduc", "l2", "fdiv"):
@@ -202,12 +236,12 @@ def main(argv: list[str] | None = None) -> int:
         ens_r = ProbabilisticEnsemble(obs_dim, act_dim, n_members, HIDDEN, device="cpu")
         trainer_r = EnsembleTrainer(ens_r, loss="uduc", bootstrap="resample", seed=0)
         fns["trainer_uduc_resample"] = _trainer_step(trainer_r, x, y)
-        times = _interleaved(fns, args.rounds, args.seconds)
-        best = {k: min(v) for k, v in times.items()}
+        times = _alternating(fns, args.iters)
         median = {k: statistics.median(v) for k, v in times.items()}
+        p10 = {k: _p10(v) for k, v in times.items()}
 
         def paired(slow: str, fast: str, t: dict[str, list[float]] = times) -> float:
-            """Median over rounds of t[slow] / t[fast], timed back to back (robust to load changes)."""
+            """Median over iterations of t[slow] / t[fast] (calls of the same iteration, back to back)."""
             return statistics.median(a / b for a, b in zip(t[slow], t[fast], strict=True))
 
         ratios = {
@@ -216,69 +250,78 @@ def main(argv: list[str] | None = None) -> int:
             "loop_fused/ours_fused": paired("loop_fused", "ours_fused"),
             "mbrl_fused/ours_fused": paired("mbrl_fused", "ours_fused"),
             "trainer_uduc/trainer_nll": paired("trainer_uduc", "trainer_nll"),
+            "trainer_l2/trainer_nll": paired("trainer_l2", "trainer_nll"),
+            "trainer_fdiv/trainer_nll": paired("trainer_fdiv", "trainer_nll"),
+            "trainer_uduc_resample/trainer_nll": paired("trainer_uduc_resample", "trainer_nll"),
         }
         _, train_flops = _matmul_flops(in_dim, out_dim, n_members, BATCH)
+        # Fraction of the large mm's rate: per iteration (step FLOP/s) / (mm FLOP/s), median over iterations.
+        of_mm = {
+            k: statistics.median(
+                (train_flops / t) / (mm_flops / m) for t, m in zip(times[k], times["mm"], strict=True)
+            )
+            for k in ("ours", "ours_fused", "loop", "loop_fused", "mbrl", "mbrl_fused", "matmuls_only")
+        }
 
         # Prediction of 100k rows: grouped (one member per row) vs all members.
         n_rows = 100_000
         obs, act = torch.randn(n_rows, obs_dim), torch.randn(n_rows, act_dim)
         gen = torch.Generator().manual_seed(0)
-        pred = _interleaved(
+        pred = _alternating(
             {
                 "grouped": lambda o=obs, a=act, e=ours, g=gen: e.predict(o, a, generator=g),
                 "all_members": lambda o=obs, a=act, e=ours: e.members_distribution(o, a),
             },
-            max(2, args.rounds // 2),
-            args.seconds,
+            max(5, args.iters // 10),
+            warmup=2,
         )
-        fwd_flops_grouped, _ = _matmul_flops(in_dim, out_dim, 1, n_rows)
         case = {
             "obs_dim": obs_dim,
             "act_dim": act_dim,
-            "best_s": best,
             "median_s": median,
-            "steps_per_s": {k: 1.0 / v for k, v in best.items()},
+            "p10_s": p10,
+            "steps_per_s_median": {k: 1.0 / v for k, v in median.items()},
             "paired_time_ratios": ratios,
-            "gflops": {k: train_flops / best[k] / 1e9 for k in fns if not k.startswith("trainer")},
-            "predict_100k_s": {k: min(v) for k, v in pred.items()},
-            "predict_grouped_gflops": fwd_flops_grouped / min(pred["grouped"]) / 1e9,
+            "mm_gflops_median": mm_flops / median["mm"] / 1e9,
+            "gflops_median": {k: train_flops / median[k] / 1e9 for k in of_mm},
+            "fraction_of_mm": of_mm,
+            "predict_100k_s_median": {k: statistics.median(v) for k, v in pred.items()},
         }
         results["cases"][str(n_members)] = case  # type: ignore[index]
-        ratio = ratios["trainer_uduc/trainer_nll"]
-        fr = {k: case["gflops"][k] / (mm / 1e9) for k in ("ours", "ours_fused")}  # type: ignore[index]
+        sps = {k: 1.0 / v for k, v in median.items()}
+        gf = case["gflops_median"]
         rows_md.append(
             f"| {n_members} ({obs_dim}+{act_dim}) | "
-            f"{1 / best['ours']:.1f} / {1 / best['loop']:.1f} / {1 / best['mbrl']:.1f} | "
+            f"{sps['ours']:.1f} / {sps['loop']:.1f} / {sps['mbrl']:.1f} | "
             f"{ratios['loop/ours']:.2f}x / {ratios['mbrl/ours']:.2f}x | "
-            f"{1 / best['ours_fused']:.1f} / {1 / best['loop_fused']:.1f} / {1 / best['mbrl_fused']:.1f} | "
+            f"{sps['ours_fused']:.1f} / {sps['loop_fused']:.1f} / {sps['mbrl_fused']:.1f} | "
             f"{ratios['loop_fused/ours_fused']:.2f}x / {ratios['mbrl_fused/ours_fused']:.2f}x | "
-            f"{case['gflops']['ours']:.0f} ({fr['ours']:.0%}) / {case['gflops']['ours_fused']:.0f} "
-            f"({fr['ours_fused']:.0%}) | {1 / best['trainer_nll']:.1f} / {1 / best['trainer_uduc']:.1f} | "
-            f"{ratio:.2f} | {min(pred['grouped']) * 1e3:.0f} / {min(pred['all_members']) * 1e3:.0f} |"
+            f"{case['mm_gflops_median']:.0f} | {gf['ours']:.0f} ({of_mm['ours']:.0%}) / "  # type: ignore[index]
+            f"{gf['ours_fused']:.0f} ({of_mm['ours_fused']:.0%}) | "  # type: ignore[index]
+            f"{gf['matmuls_only']:.0f} ({of_mm['matmuls_only']:.0%}) | "  # type: ignore[index]
+            f"{sps['trainer_nll']:.1f} / {sps['trainer_uduc']:.1f} | "
+            f"{ratios['trainer_uduc/trainer_nll']:.2f} | "
+            f"{case['predict_100k_s_median']['grouped'] * 1e3:.0f} / "  # type: ignore[index]
+            f"{case['predict_100k_s_median']['all_members'] * 1e3:.0f} |"  # type: ignore[index]
         )
-        print(f"B={n_members}: best s/step " + ", ".join(f"{k} {v * 1e3:.1f} ms" for k, v in best.items()))
-        print(
-            f"B={n_members}: median s/step " + ", ".join(f"{k} {v * 1e3:.1f} ms" for k, v in median.items())
-        )
-        print(
-            f"B={n_members}: predict 100k rows grouped {min(pred['grouped']) * 1e3:.0f} ms, "
-            f"all members {min(pred['all_members']) * 1e3:.0f} ms"
-        )
+        print(f"B={n_members}: median ms/call " + ", ".join(f"{k} {v * 1e3:.2f}" for k, v in median.items()))
+        print(f"B={n_members}: p10 ms/call " + ", ".join(f"{k} {v * 1e3:.2f}" for k, v in p10.items()))
+        print(f"B={n_members}: paired ratios " + ", ".join(f"{k} {v:.2f}" for k, v in ratios.items()))
     load_end = os.getloadavg()
     results["load_avg_start"], results["load_avg_end"] = load_start, load_end
     print()
     print(
-        f"threads {torch.get_num_threads()}; large mm {mm / 1e9:.1f} GFLOP/s; load average {load_start[0]:.1f} -> "
-        f"{load_end[0]:.1f}; steps/s and GFLOP/s: best of {args.rounds} interleaved rounds; ratios: median over "
-        "rounds of back-to-back time ratios"
+        f"threads {torch.get_num_threads()}; malloc {args.malloc}; load average {load_start[0]:.1f} -> {load_end[0]:.1f}; "
+        f"{args.iters} iterations, every implementation called once per iteration; steps/s and GFLOP/s from median "
+        "call times; ratios and fractions of the mm: medians over iterations of within-iteration ratios"
     )
     print(
         "| B (obs+act) | steps/s ours / loop / mbrl-style (default Adam) | ours vs loop / vs mbrl-style | "
         "steps/s ours / loop / mbrl-style (fused Adam) | ours vs loop / vs mbrl-style | "
-        "ours GFLOP/s (of mm): default / fused Adam | trainer steps/s NLL / UDUC | UDUC/NLL time | "
-        "predict 100k rows ms: grouped / all B |"
+        f"{MM_SIZE}^3 mm GFLOP/s | ours GFLOP/s (of mm): default / fused Adam | its GEMMs alone (of mm) | "
+        "trainer steps/s NLL / UDUC | UDUC/NLL time | predict 100k rows ms: grouped / all B |"
     )
-    print("|" + "---|" * 9)
+    print("|" + "---|" * 11)
     for row in rows_md:
         print(row)
     args.out.parent.mkdir(parents=True, exist_ok=True)

@@ -23,6 +23,7 @@ _LAZY: dict[str, str] = {
     "ModelRolloutCallback": "sb3_uduc.callbacks",
     "SACWithModel": "sb3_uduc.sac_with_model",
     "robust_auc": "sb3_uduc.evaluation.robust_auc",
+    "tune_malloc": "sb3_uduc.allocator",
 }
 
 __all__ = ["__version__", *_LAZY]

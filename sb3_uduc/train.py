@@ -23,6 +23,8 @@ from typing import Any
 
 import yaml
 
+from sb3_uduc.allocator import tune_malloc_from_env
+
 __all__ = [
     "ALGOS",
     "TrainConfigError",
@@ -273,6 +275,7 @@ def main(argv: Sequence[str] | None = None) -> int:
     import sys
 
     args = build_parser().parse_args(None if argv is None else list(argv))
+    tune_malloc_from_env()
     try:
         run(args)
     except TrainConfigError as exc:

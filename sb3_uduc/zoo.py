@@ -22,6 +22,8 @@ from collections.abc import Sequence
 
 import yaml
 
+from sb3_uduc.allocator import tune_malloc_from_env
+
 __all__ = ["ALGO_NAME", "main", "register_with_rl_zoo3"]
 
 #: Name of SACWithModel in rl_zoo3's algorithm table.
@@ -75,6 +77,7 @@ def main(argv: Sequence[str] | None = None) -> int:
     :return: exit code
     """
     args = list(sys.argv[1:] if argv is None else argv)
+    tune_malloc_from_env()
     try:
         register_with_rl_zoo3()
     except ImportError as exc:

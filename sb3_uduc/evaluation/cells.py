@@ -23,6 +23,8 @@ from typing import Any
 
 import numpy as np
 
+from sb3_uduc.allocator import tune_malloc_from_env
+
 __all__ = [
     "CellStore",
     "atomic_write_bytes",
@@ -67,6 +69,7 @@ def init_worker(watch_parent: bool = False) -> None:
     import torch
 
     torch.set_num_threads(1)
+    tune_malloc_from_env()
     import sb3_uduc  # noqa: F401  (registers the UDUC/... IDs)
 
     _WORKER_READY = True

@@ -19,6 +19,8 @@ from collections.abc import Sequence
 from pathlib import Path
 from typing import Any
 
+from sb3_uduc.allocator import tune_malloc_from_env
+
 __all__ = ["build_parser", "main"]
 
 _DEFAULT_HELP = (
@@ -167,6 +169,7 @@ def main(argv: Sequence[str] | None = None) -> int:
     from rich.console import Console
 
     args = build_parser().parse_args(list(sys.argv[1:] if argv is None else argv))
+    tune_malloc_from_env()
     console = Console()
     if args.list:
         _list(console)

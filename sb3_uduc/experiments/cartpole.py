@@ -39,6 +39,7 @@ from typing import Any
 import numpy as np
 import torch
 
+from sb3_uduc.allocator import tune_malloc_from_env
 from sb3_uduc.control.cem import CEMPlanner
 from sb3_uduc.envs.cartpole import (
     MAX_EPISODE_STEPS,
@@ -882,6 +883,7 @@ def main(argv: Sequence[str] | None = None) -> int:
     :return: exit code
     """
     args = _parser().parse_args(list(sys.argv[1:] if argv is None else argv))
+    tune_malloc_from_env()
     cfg = StudyConfig.quick() if args.quick else StudyConfig()
     overrides: dict[str, Any] = {}
     for flag, fld in (
