@@ -153,8 +153,9 @@ def uduc_loss(
     # u_b = (mu_b - s') / var_b and v_j = x_j - s' (both small, so no cancellation). The log-sum-exp then works on
     # (L_PE(s') - L_PE(x_j)) / tau.
     inv_var = torch.exp(-logvar).expand_as(mean)
-    u = (mean - target) * inv_var  # [B, N, D]
-    positive = _reduce(u * (mean - target) + logvar, reduction)  # L_PE(theta_b; s'), as gaussian_nll: [B, N]
+    residual = mean - target
+    u = residual * inv_var  # [B, N, D]
+    positive = _reduce(u * residual + logvar, reduction)  # L_PE(theta_b; s'), as gaussian_nll: [B, N]
     if negatives.shape[1] == 1 and target.dim() == 2:
         v = negatives.squeeze(1) - target  # [J, N, D]
         gap = _contrast_gap(u, inv_var, v)  # [J, B, N]

@@ -280,7 +280,7 @@ class EnsembleTrainer:
                     t_mean = t_mean.reshape(ens.ensemble_size, *x.shape[:2], -1)
                     t_logvar = t_logvar.reshape_as(t_mean)
                 noise = torch.randn(t_mean.shape, device=t_mean.device, generator=self.generator)
-                negatives = t_mean + torch.exp(0.5 * t_logvar) * noise
+                negatives = torch.addcmul(t_mean, torch.exp(0.5 * t_logvar), noise)
             per_row, reg = uduc_loss(
                 mean,
                 logvar,
