@@ -8,6 +8,7 @@ writes). Results: a rich table and ``<out>/sac_overhead.json``.
 
     python benchmarks/sac_overhead.py                      # a few minutes on 2 (shared) cores
     python benchmarks/sac_overhead.py --steps 1500 --learning-starts 500
+    python benchmarks/sac_overhead.py --malloc default     # without sb3_uduc.tune_malloc()
 """
 
 from __future__ import annotations
@@ -26,6 +27,7 @@ from rich.console import Console
 from rich.table import Table
 from stable_baselines3 import SAC
 
+from sb3_uduc.allocator import tune_malloc
 from sb3_uduc.sac_with_model import SACWithModel
 from sb3_uduc.train import resolve_hyperparams
 
@@ -81,9 +83,17 @@ def main() -> None:
     p.add_argument("--learning-starts", type=int, default=1000)
     p.add_argument("--seed", type=int, default=0)
     p.add_argument("--threads", type=int, default=1)
+    p.add_argument(
+        "--malloc",
+        choices=("tuned", "default"),
+        default="tuned",
+        help="tuned: sb3_uduc.tune_malloc() first (as the sb3-uduc command-line tools do); default: glibc's own",
+    )
     p.add_argument("--out", default="benchmarks/results")
     args = p.parse_args()
     th.set_num_threads(args.threads)
+    if args.malloc == "tuned":
+        tune_malloc()
     rows = [
         _run(a, args.env, args.variant, args.steps, args.learning_starts, args.seed)
         for a in ("SAC", "SACWithModel")
@@ -122,12 +132,14 @@ def main() -> None:
         "learning_starts": args.learning_starts,
         "seed": args.seed,
         "threads": args.threads,
+        "malloc": args.malloc,
         "load_avg_1min_at_end": os.getloadavg()[0],
         "ratio": ratio,
         "runs": rows,
     }
-    (out / "sac_overhead.json").write_text(json.dumps(result, indent=2))
-    console.print(f"wrote {out / 'sac_overhead.json'}")
+    name = "sac_overhead.json" if args.malloc == "tuned" else "sac_overhead_malloc_default.json"
+    (out / name).write_text(json.dumps(result, indent=2))
+    console.print(f"wrote {out / name}")
 
 
 if __name__ == "__main__":
