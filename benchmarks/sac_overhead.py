@@ -4,7 +4,10 @@ Both learners use the SAC settings of the zoo entry (default: the CPU-sized ``UD
 nets, 1 gradient step per env step); SACWithModel additionally trains its ensemble every ``model_train_freq``
 steps and rolls out ``rollouts_per_step * model_train_freq`` model transitions. The breakdown splits the wall
 time into SAC updates, model training, model rollouts and the rest (env steps, action selection, buffer
-writes). Results: a rich table and ``<out>/sac_overhead.json``.
+writes). After a warm-up of ``learning_starts`` random steps each, the two learners train in alternating chunks
+of ``--chunk`` env steps (one model-update period by default), so that the VM's speed drift falls on both alike;
+the ratio is reported in total and as the median of the per-chunk ratios. Results: a rich table and
+``<out>/sac_overhead.json``.
 
     python benchmarks/sac_overhead.py                      # a few minutes on 2 (shared) cores
     python benchmarks/sac_overhead.py --steps 1500 --learning-starts 500
@@ -16,6 +19,7 @@ from __future__ import annotations
 import argparse
 import json
 import os
+import statistics
 import time
 
 os.environ.setdefault("MUJOCO_GL", "egl")
@@ -45,34 +49,62 @@ class TimedSAC(SAC):
         self.timings["sac_train_s"] += time.perf_counter() - t0
 
 
-def _run(algo: str, env_id: str, variant: str, steps: int, learning_starts: int, seed: int) -> dict[str, Any]:
-    """Train one learner: a warm-up ``learn(learning_starts)`` (random actions) then the training phase."""
+def _make(algo: str, env_id: str, variant: str, learning_starts: int, seed: int) -> Any:
     kwargs, _ = resolve_hyperparams(env_id, None, variant, "sac" if algo == "SAC" else "sac_with_model")
     kwargs["learning_starts"] = learning_starts
     policy = kwargs.pop("policy")
     cls = TimedSAC if algo == "SAC" else SACWithModel
     extra = {} if algo == "SAC" else {"zoo_variant": None}
-    model = cls(policy, env_id, seed=seed, device="cpu", **kwargs, **extra)
-    t0 = time.perf_counter()
-    model.learn(learning_starts)
-    t1 = time.perf_counter()
-    before = dict(model.timings)
-    model.learn(steps - learning_starts, reset_num_timesteps=False)
-    wall = time.perf_counter() - t1
-    timings = {k: v - before.get(k, 0.0) for k, v in model.timings.items()}
-    n = steps - learning_starts
-    return {
-        "algo": algo,
-        "warmup_s": t1 - t0,
-        "train_phase_s": wall,
-        "ms_per_env_step": 1e3 * wall / n,
-        "sac_train_s": timings.get("sac_train_s", 0.0),
-        "model_train_s": timings.get("model_train_s", 0.0),
-        "rollout_s": timings.get("rollout_s", 0.0),
-        "rest_s": wall - sum(timings.values()),
-        "gradient_steps": int(model._n_updates),
-        "model_updates": int(getattr(model, "_n_model_updates", 0)),
-    }
+    return cls(policy, env_id, seed=seed, device="cpu", **kwargs, **extra)
+
+
+def _run_interleaved(
+    env_id: str, variant: str, steps: int, learning_starts: int, seed: int, chunk: int
+) -> tuple[list[dict[str, Any]], list[float]]:
+    """Both learners: a warm-up ``learn(learning_starts)`` each, then the training phase in chunks of ``chunk``
+    env steps, SAC and SACWithModel taking turns (which goes first alternates), so that the VM's speed drift
+    falls on both alike. Returns the per-learner rows and the per-chunk time ratios SACWithModel / SAC."""
+    algos = ("SAC", "SACWithModel")
+    models = {a: _make(a, env_id, variant, learning_starts, seed) for a in algos}
+    warmup, before = {}, {}
+    for a, model in models.items():
+        t0 = time.perf_counter()
+        model.learn(learning_starts)
+        warmup[a] = time.perf_counter() - t0
+        before[a] = dict(model.timings)
+    wall = dict.fromkeys(algos, 0.0)
+    chunk_times: dict[str, list[float]] = {a: [] for a in algos}
+    done = 0
+    while done < steps - learning_starts:
+        n = min(chunk, steps - learning_starts - done)
+        order = algos if len(chunk_times["SAC"]) % 2 == 0 else algos[::-1]
+        for a in order:
+            t0 = time.perf_counter()
+            models[a].learn(n, reset_num_timesteps=False)
+            chunk_times[a].append(time.perf_counter() - t0)
+            wall[a] += chunk_times[a][-1]
+        done += n
+    rows = []
+    n_train = steps - learning_starts
+    for a, model in models.items():
+        timings = {k: v - before[a].get(k, 0.0) for k, v in model.timings.items()}
+        rows.append(
+            {
+                "algo": a,
+                "warmup_s": warmup[a],
+                "train_phase_s": wall[a],
+                "ms_per_env_step": 1e3 * wall[a] / n_train,
+                "sac_train_s": timings.get("sac_train_s", 0.0),
+                "model_train_s": timings.get("model_train_s", 0.0),
+                "rollout_s": timings.get("rollout_s", 0.0),
+                "rest_s": wall[a] - sum(timings.values()),
+                "gradient_steps": int(model._n_updates),
+                "model_updates": int(getattr(model, "_n_model_updates", 0)),
+                "chunk_s": chunk_times[a],
+            }
+        )
+    ratios = [m / s for m, s in zip(chunk_times["SACWithModel"], chunk_times["SAC"], strict=True)]
+    return rows, ratios
 
 
 def main() -> None:
@@ -84,6 +116,12 @@ def main() -> None:
     p.add_argument("--seed", type=int, default=0)
     p.add_argument("--threads", type=int, default=1)
     p.add_argument(
+        "--chunk",
+        type=int,
+        default=250,
+        help="env steps per turn: the learners train in alternating chunks (default: one model update period)",
+    )
+    p.add_argument(
         "--malloc",
         choices=("tuned", "default"),
         default="tuned",
@@ -94,12 +132,12 @@ def main() -> None:
     th.set_num_threads(args.threads)
     if args.malloc == "tuned":
         tune_malloc()
-    rows = [
-        _run(a, args.env, args.variant, args.steps, args.learning_starts, args.seed)
-        for a in ("SAC", "SACWithModel")
-    ]
+    rows, chunk_ratios = _run_interleaved(
+        args.env, args.variant, args.steps, args.learning_starts, args.seed, args.chunk
+    )
     sac, swm = rows
     ratio = swm["train_phase_s"] / sac["train_phase_s"]
+    chunk_median = statistics.median(chunk_ratios)
     n = args.steps - args.learning_starts
     table = Table(
         title=f"{args.env} ({args.variant}): {n} env steps after {args.learning_starts} random ones"
@@ -122,7 +160,11 @@ def main() -> None:
         )
     console = Console(width=150)
     console.print(table)
-    console.print(f"SACWithModel / SAC wall time per env step (training phase): {ratio:.2f}x")
+    console.print(
+        f"SACWithModel / SAC wall time per env step (training phase): {ratio:.2f}x in total; median over the "
+        f"{len(chunk_ratios)} alternating chunks of {args.chunk} steps: {chunk_median:.2f}x "
+        f"(range {min(chunk_ratios):.2f}-{max(chunk_ratios):.2f})"
+    )
     out = Path(args.out)
     out.mkdir(parents=True, exist_ok=True)
     result = {
@@ -134,7 +176,10 @@ def main() -> None:
         "threads": args.threads,
         "malloc": args.malloc,
         "load_avg_1min_at_end": os.getloadavg()[0],
+        "chunk": args.chunk,
         "ratio": ratio,
+        "chunk_ratio_median": chunk_median,
+        "chunk_ratios": chunk_ratios,
         "runs": rows,
     }
     name = "sac_overhead.json" if args.malloc == "tuned" else "sac_overhead_malloc_default.json"
