@@ -12,7 +12,7 @@ Prints, in one run:
 - ``predict`` time for 100k rows (one random member per row, grouped) vs computing all B members.
 
 Timing: the development machine is a shared 2-vCPU VM whose speed drifts by up to 2x within seconds (the large
-mm alone ranged 144-328 GFLOP/s in one minute). So every implementation, and the large mm, is called once per
+mm alone ranged 144-299 GFLOP/s within one minute). So every implementation, and the large mm, is called once per
 iteration (in a shuffled order), for ``--iters`` iterations, and each call is timed on its own: drifts hit all of them alike.
 Reported per implementation: the median call time (and the 10th percentile, "p10"); ratios and FLOP/s fractions
 are medians over iterations of the ratio within the iteration. Usage::
