@@ -122,8 +122,10 @@ class ModelRolloutCallback(BaseCallback):
         self.n_model_updates += 1
         if self.verbose >= 1:
             print(
-                f"[model] step {algo.num_timesteps}: holdout_mse={fit.get('holdout_mse', float('nan')):.4g} "
-                f"epochs={fit.get('epochs', 0):.0f} rollout_length={roll.get('rollout_length', 0):.0f} "
+                f"[model] step {algo.num_timesteps}: holdout_r2={fit.get('holdout_r2', float('nan')):.3f} "
+                f"holdout_mse={fit.get('holdout_mse', float('nan')):.4g} epochs={fit.get('epochs', 0):.0f} "
+                f"steps={fit.get('train_steps', 0):.0f} ({fit.get('fit_time_s', 0):.1f} s) "
+                f"rollout_length={roll.get('rollout_length', 0):.0f} "
                 f"synthetic={roll.get('synthetic_size', 0):.0f}"
             )
         return True

@@ -242,6 +242,7 @@ class SACWithModel(SAC):
         #: cumulative wall time (s) of model training, model rollouts and SAC updates
         self.timings: dict[str, float] = {"model_train_s": 0.0, "rollout_s": 0.0, "sac_train_s": 0.0}
         self._saved_rng_state: dict[str, Any] | None = None
+        self._obs_groups: dict[str, tuple[int, int]] | None = None
         if init_setup_model:
             self._setup_model()
 
@@ -435,8 +436,35 @@ class SACWithModel(SAC):
         elapsed = time.perf_counter() - t0
         self.timings["model_train_s"] += elapsed
         self._n_model_updates += 1
+        stats = {**stats, **self._group_r2()}
+        #: statistics of the last model update (the trainer's plus per-group R^2); read by benchmarks
+        self.last_model_stats = {**stats, "num_timesteps": float(self.num_timesteps)}
         self._record({**stats, "train_time_s": elapsed, "n_updates": float(self._n_model_updates)})
         return stats
+
+    def _observation_groups(self) -> dict[str, tuple[int, int]]:
+        """The task's observation groups (dm_control keys -> flat slices); ``{}`` for other envs."""
+        if self._obs_groups is None:
+            groups: dict[str, tuple[int, int]] = {}
+            try:
+                unwrapped = self.env.get_attr("unwrapped", [0])[0] if self.env is not None else None
+                groups = dict(getattr(unwrapped, "observation_groups", None) or {})
+            except Exception:  # pragma: no cover - exotic VecEnvs
+                groups = {}
+            self._obs_groups = groups
+        return self._obs_groups
+
+    def _group_r2(self) -> dict[str, float]:
+        """``holdout_r2_<group>`` (mean over the group's delta-obs dims) and ``holdout_r2_reward``."""
+        r2 = getattr(self.trainer, "last_r2", None)
+        if r2 is None:
+            return {}
+        out = {"holdout_r2_reward": float(r2[-1])}
+        groups = self._observation_groups()
+        if len(groups) > 1:
+            for name, (start, stop) in groups.items():
+                out[f"holdout_r2_{name}"] = float(th.nanmean(r2[start:stop]))
+        return out
 
     def _policy_fn(self) -> Callable[[th.Tensor], th.Tensor]:
         policy = self.policy
@@ -561,7 +589,14 @@ class SACWithModel(SAC):
 
     # ------------------------------------------------------------------ save / load
     def _excluded_save_params(self) -> list[str]:
-        return [*super()._excluded_save_params(), "ensemble", "trainer", "synthetic_buffer", "model_env"]
+        return [
+            *super()._excluded_save_params(),
+            "ensemble",
+            "trainer",
+            "synthetic_buffer",
+            "model_env",
+            "_obs_groups",
+        ]
 
     def _get_torch_save_params(self) -> tuple[list[str], list[str]]:
         state_dicts, variables = super()._get_torch_save_params()

@@ -66,8 +66,8 @@ def test_paper_entries_follow_tables_4_and_5():
 
 def test_cpu_variant_and_perturbed_ids():
     cpu = load_zoo_config("UDUC/WalkerStand-v0", variant="cpu")
-    assert cpu["policy_kwargs"] == {"net_arch": [256, 256]} and cpu["gradient_steps"] == 1
-    assert cpu["n_timesteps"] == 15_000
+    assert cpu["policy_kwargs"] == {"net_arch": [256, 256]} and cpu["gradient_steps"] == 10
+    assert cpu["n_timesteps"] == 20_000
     assert load_zoo_config("UDUC/WalkerStand-thigh0.4-v0", variant="cpu") == cpu
     assert load_zoo_config("walker_stand") == load_zoo_config("UDUC/WalkerStand-v0")
 
@@ -125,10 +125,10 @@ def test_cli_helpers():
         parse_hyperparams(["learning_starts"])
     kwargs, n = resolve_hyperparams("UDUC/WalkerStand-v0", None, "cpu", algo="sac")
     assert (
-        n == 15_000
+        n == 20_000
         and "model_loss" not in kwargs
         and "ent_coef_lr" not in kwargs
-        and kwargs["gradient_steps"] == 1
+        and kwargs["gradient_steps"] == 10
     )
 
 

@@ -207,3 +207,48 @@ def test_shape_errors() -> None:
         ProbabilisticEnsemble(3, 2, ensemble_size=0)
     next_obs, reward = ens.predict(obs[:0], act[:0])
     assert next_obs.shape == (0, OBS) and reward.shape == (0,)
+
+
+@pytest.mark.parametrize("target", ["delta", "next_obs"])
+def test_output_standardization_round_trips_to_original_units(target: str) -> None:
+    """predict / members_distribution undo the output standardization the network is trained in."""
+    ens = _ensemble(target=target)
+    obs, act = _data()
+    mean_n, logvar_n = ens(ens.normalize_inputs(obs, act))  # standardized units (identity so far)
+    g = torch.Generator().manual_seed(3)
+    targets = 5.0 + 3.0 * torch.randn(200, OBS + 1, generator=g)
+    ens.fit_output_normalizer(targets)
+    assert torch.allclose(ens.output_mean, targets.mean(0)) and torch.allclose(ens.output_std, targets.std(0))
+    mean, logvar = ens.members_distribution(obs, act)
+    assert torch.allclose(mean, mean_n * ens.output_std + ens.output_mean, atol=1e-5)
+    assert torch.allclose(logvar, logvar_n + 2 * torch.log(ens.output_std), atol=1e-5)
+    member = torch.arange(len(obs)) % B
+    next_obs, reward = ens.predict(obs, act, member_idx=member, deterministic=True)
+    picked = mean[member, torch.arange(len(obs))]
+    first = picked[:, :OBS] + (obs if target == "delta" else 0.0)
+    assert torch.allclose(next_obs, first, atol=1e-5) and torch.allclose(reward, picked[:, OBS], atol=1e-5)
+    assert torch.allclose(ens.normalize_targets(targets).mean(0), torch.zeros(OBS + 1), atol=1e-5)
+    ens.fit_output_normalizer(None)
+    assert torch.equal(ens.output_std, torch.ones(OBS + 1))
+
+
+def test_targets_follow_the_target_kind_and_bad_kind_is_named() -> None:
+    obs, _ = _data()
+    nxt, rew = obs + 1.0, torch.arange(len(obs), dtype=torch.float32)
+    assert torch.allclose(_ensemble().targets(obs, nxt, rew)[:, :OBS], torch.ones(len(obs), OBS))
+    assert torch.allclose(_ensemble(target="next_obs").targets(obs, nxt, rew)[:, :OBS], nxt)
+    with pytest.raises(ValueError, match="valid choices: delta, next_obs"):
+        _ensemble(target="state")
+
+
+def test_state_dict_without_output_normalizer_still_loads() -> None:
+    """State dicts saved before output standardization existed load as the identity."""
+    ens = _ensemble()
+    state = {k: v for k, v in ens.state_dict().items() if not k.startswith("output_")}
+    other = _ensemble(seed=5)
+    other.fit_output_normalizer(torch.randn(20, OBS + 1))
+    other.load_state_dict(state)
+    assert torch.equal(other.output_mean, torch.zeros(OBS + 1))
+    assert torch.equal(other.output_std, torch.ones(OBS + 1))
+    obs, act = _data()
+    assert torch.allclose(other.members_distribution(obs, act)[0], ens.members_distribution(obs, act)[0])

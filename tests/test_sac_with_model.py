@@ -226,7 +226,7 @@ def test_paper_defaults_for_a_suite_id():
     assert model.ent_coef_optimizer.param_groups[0]["lr"] == pytest.approx(3e-3)
     assert model.synthetic_buffer.buffer_size == 400 * 1000  # retain 1 epoch of 1000 steps x 400 rollouts x 1
     nll = SACWithModel("UDUC/WalkerStand-v0", model_loss="nll", buffer_size=1000, zoo_variant="cpu")
-    assert nll.trainer.loss == "nll" and nll.trainer.reg_coef == 0.0 and nll.gradient_steps == 1
+    assert nll.trainer.loss == "nll" and nll.trainer.reg_coef == 0.0 and nll.gradient_steps == 10
 
 
 def test_ent_coef_lr_survives_train():
@@ -250,3 +250,20 @@ def test_unknown_and_invalid_options_fail_clearly():
         _tiny(model_loss="fdiv", reg_coef={"uduc": 0.1})
     with pytest.raises(ValueError, match="needs an environment"):
         SACWithModel("MlpPolicy")
+
+
+def test_model_updates_log_holdout_r2_per_observation_group():
+    """Every model update reports held-out R^2, overall and per dm_control observation group."""
+    from stable_baselines3.common.logger import configure
+
+    model = SACWithModel(
+        "MlpPolicy", "UDUC/WalkerStand-v0", **{**TINY, "seed": 0, "gradient_steps": 1, "model_max_steps": 20}
+    )
+    model.set_logger(configure(None, []))
+    model.learn(250)
+    stats = model.last_model_stats
+    for key in ("holdout_r2", "holdout_r2_orientations", "holdout_r2_height", "holdout_r2_velocity"):
+        assert key in stats and np.isfinite(stats[key]), (key, stats)
+    assert "holdout_r2_reward" in stats
+    assert model.logger.name_to_value["model/holdout_r2"] == stats["holdout_r2"]
+    assert stats["holdout_r2"] <= 1.0

@@ -54,7 +54,14 @@ def test_regression_recovers_mean_and_noise_variance() -> None:
     assert bool(((variance > 0.0075) & (variance < 0.0125)).all()), (
         f"predicted noise variance {variance} vs 0.01"
     )
-    assert info["holdout_mse"] == pytest.approx(0.01, rel=0.3)
+    # The holdout MSE is in the standardized units the model fits (target_normalization, the default).
+    expected = float((0.01 / ens.output_std.square()).mean())
+    assert info["holdout_mse"] == pytest.approx(expected, rel=0.3)
+    # R^2 is unit-free: 1 - noise variance / target variance, per dimension.
+    assert trainer.last_r2 is not None
+    r2_expected = 1.0 - 0.01 / ens.output_std.square()
+    assert torch.allclose(trainer.last_r2, r2_expected, atol=0.05), (trainer.last_r2, r2_expected)
+    assert info["holdout_r2"] == pytest.approx(float(trainer.last_r2.mean()))
     assert info["epochs"] < 150  # early stopping triggered
     expected = {
         "train_loss",
@@ -102,6 +109,9 @@ def test_uduc_members_disagree_more_away_from_the_data() -> None:
             batch_size=64,
             max_epochs=100,
             patience=10**6,
+            # Calibrated on raw targets (MBPO's and the paper's setting): standardized targets change the
+            # scale UDUC's contrast acts on (measured here: ratio 1.35 instead of 2.3 at the same reg_coef).
+            target_normalization=False,
             seed=0,
         )
         trainer.fit(obs, act, next_obs, reward)
@@ -188,15 +198,47 @@ def test_best_weights_are_restored_and_elites_selected() -> None:
     )
     info = trainer.fit(obs, act, next_obs, reward)
     assert int(ens.elite_mask.sum()) == 2
-    assert info["holdout_mse"] < 0.1
+    assert info["holdout_r2"] > 0.8
     # A second round with a destructive learning rate never beats the starting weights on the holdout set,
     # so every member's starting weights (its best checkpoint) must come back exactly.
+    # (reset_best_per_round=False scores the starting weights first, as the reference to beat.)
     good = [p.detach().clone() for p in ens.ordered_parameters()]
     for group in trainer.optimizer.param_groups:
         group["lr"] = 5.0
+    trainer.reset_best_per_round = False
     trainer.fit(obs, act, next_obs, reward, max_epochs=3)
     for p, q in zip(good, ens.ordered_parameters(), strict=True):
         assert torch.equal(p, q.detach())
+    # MBPO's per-round reset (the default): the round keeps its own best epoch, never the starting weights.
+    trainer.reset_best_per_round = True
+    for group in trainer.optimizer.param_groups:
+        group["lr"] = 1e-3
+    trainer.fit(obs, act, next_obs, reward, max_epochs=2)
+    assert any(not torch.equal(p, q.detach()) for p, q in zip(good, ens.ordered_parameters(), strict=True))
+
+
+def test_slow_steady_improvement_is_not_stopped() -> None:
+    """A model that gains < ``improvement_threshold`` per epoch but steadily must keep training.
+
+    The threshold is measured against the score at the last significant improvement (MBPO's ``_save_best``),
+    not against the running best: with a 1% threshold and a 0.3%-per-epoch gain, the old rule stopped after
+    ``patience`` epochs; the fixed rule resets the counter every ~4 epochs and reaches ``max_epochs``.
+    """
+    obs, act, next_obs, reward = _toy(600, seed=8)
+    ens = _small(ensemble_size=2)
+    trainer = EnsembleTrainer(ens, loss="nll", batch_size=600, patience=5, max_epochs=40, seed=0)
+    scores = iter(1.0 * 0.997 ** np.arange(1000))
+
+    def fake_evaluate(x: torch.Tensor, y: torch.Tensor, chunk: int = 10_000) -> dict[str, torch.Tensor]:
+        value = torch.full((2,), float(next(scores)))
+        return {"mse": value, "nll": value, "logvar": value, "disagreement": value[0]}
+
+    trainer.evaluate = fake_evaluate  # type: ignore[method-assign]
+    info = trainer.fit(obs, act, next_obs, reward)
+    assert info["epochs"] == 40, f"stopped after {info['epochs']} epochs of steady 0.3% gains"
+    # ... while a model that really stalls still stops after `patience` epochs.
+    scores = iter([1.0, 0.9] + [0.9] * 100)
+    assert trainer.fit(obs, act, next_obs, reward)["epochs"] == 2 + 5
 
 
 def test_small_gains_accumulate_over_rounds() -> None:
@@ -243,7 +285,8 @@ def test_wrong_shapes_state_expected_shapes() -> None:
 def test_non_finite_loss_refuses_the_step() -> None:
     obs, act, next_obs, reward = _toy(50, seed=6)
     ens = _small()
-    trainer = EnsembleTrainer(ens, loss="uduc", seed=0)
+    # Raw targets: standardization would map the constant 1e30 to 0.
+    trainer = EnsembleTrainer(ens, loss="uduc", seed=0, target_normalization=False)
     before = copy.deepcopy(ens.state_dict())
     huge = next_obs * 0 + 1e30  # finite, but its square overflows float32
     with pytest.raises(NonFiniteLossError, match="refused"):

@@ -32,6 +32,9 @@ def _as_float_tensor(value: ArrayOrTensor, device: torch.device, name: str) -> T
 #: Rows per member per forward pass in :meth:`ProbabilisticEnsemble.predict` (grouped rows are chunked).
 _PREDICT_CHUNK_ROWS = 4096
 
+#: What the mean of a member predicts besides the reward (``ProbabilisticEnsemble(target=...)``).
+TARGETS: tuple[str, ...] = ("delta", "next_obs")
+
 
 class ProbabilisticEnsemble(nn.Module):
     """Ensemble of ``B`` Gaussian MLPs over ``[delta obs, reward]``, computed with batched matmuls.
@@ -48,7 +51,12 @@ class ProbabilisticEnsemble(nn.Module):
     so that the bounds tighten around the data.
 
     Inputs are normalized with a per-dimension mean and standard deviation (:meth:`fit_normalizer`, floored at
-    ``min_std``) stored as buffers. Every parameter has a target copy ``theta_bar`` (buffers with the prefix
+    ``min_std``) stored as buffers. Outputs may be standardized too (:meth:`fit_output_normalizer`; identity
+    until it is called): :meth:`forward` then works in standardized units (what the trainer fits) and
+    :meth:`predict` / :meth:`members_distribution` map back to original units. ``target`` chooses what the mean
+    predicts: ``"delta"`` (MBPO: ``next_obs - obs``) or ``"next_obs"`` (the next observation itself, as "Fixing
+    That Free Lunch", arXiv 2510.01457, recommends together with standardized targets); the last output is the
+    reward either way. Every parameter has a target copy ``theta_bar`` (buffers with the prefix
     ``target_``), initialised to ``theta`` and moved with :meth:`update_target`. The state dict therefore holds
     parameters, targets, the normalizer, the log-variance bounds and the elite mask.
 
@@ -61,11 +69,14 @@ class ProbabilisticEnsemble(nn.Module):
     :param init_min_logvar: initial lower log-variance bound.
     :param logvar_penalty_coef: coefficient of the bound penalty.
     :param min_std: floor on the input normalizer's standard deviation.
+    :param target: ``"delta"`` (default) or ``"next_obs"`` (see above).
     :param device: torch device (``"auto"``: CUDA when available).
     """
 
     input_mean: Tensor
     input_std: Tensor
+    output_mean: Tensor
+    output_std: Tensor
     elite_mask: Tensor
 
     def __init__(
@@ -79,9 +90,12 @@ class ProbabilisticEnsemble(nn.Module):
         init_min_logvar: float = -10.0,
         logvar_penalty_coef: float = 0.01,
         min_std: float = 1e-3,
+        target: str = "delta",
         device: torch.device | str = "auto",
     ) -> None:
         super().__init__()
+        if target not in TARGETS:
+            raise ValueError(f"Unknown target {target!r}; valid choices: {', '.join(TARGETS)}")
         for name, value in (("obs_dim", obs_dim), ("act_dim", act_dim), ("ensemble_size", ensemble_size)):
             if int(value) != value or value < 1:
                 raise ValueError(f"{name} must be a positive integer, got {value!r}")
@@ -98,7 +112,8 @@ class ProbabilisticEnsemble(nn.Module):
         self.ensemble_size = int(ensemble_size)
         self.hidden_sizes = tuple(int(h) for h in hidden_sizes)
         self.in_dim = self.obs_dim + self.act_dim
-        self.out_dim = self.obs_dim + 1  # [delta obs, reward]
+        self.out_dim = self.obs_dim + 1  # [delta obs (or next obs), reward]
+        self.target = target
         self.logvar_penalty_coef = float(logvar_penalty_coef)
         self.min_std = float(min_std)
         self.activation = activation_fn()
@@ -132,6 +147,8 @@ class ProbabilisticEnsemble(nn.Module):
 
         self.register_buffer("input_mean", torch.zeros(self.in_dim))
         self.register_buffer("input_std", torch.ones(self.in_dim))
+        self.register_buffer("output_mean", torch.zeros(self.out_dim))
+        self.register_buffer("output_std", torch.ones(self.out_dim))
         self.register_buffer("elite_mask", torch.ones(n_members, dtype=torch.bool))
         self.to(get_device(device))
 
@@ -222,6 +239,55 @@ class ProbabilisticEnsemble(nn.Module):
         """
         return (self._raw_inputs(obs, actions) - self.input_mean) / self.input_std
 
+    def targets(self, obs: Tensor, next_obs: Tensor, rewards: Tensor) -> Tensor:
+        """Regression targets in original units: ``[next_obs - obs, reward]`` or ``[next_obs, reward]``.
+
+        :param obs: observations ``[N, obs_dim]``.
+        :param next_obs: next observations ``[N, obs_dim]``.
+        :param rewards: rewards ``[N]``.
+        :return: ``[N, obs_dim + 1]``.
+        """
+        first = next_obs - obs if self.target == "delta" else next_obs
+        return torch.cat([first, rewards.reshape(-1, 1)], dim=-1)
+
+    @torch.no_grad()
+    def fit_output_normalizer(self, targets: Tensor | None) -> None:
+        """Standardize the outputs with the per-dimension mean and std of ``targets`` (``None``: identity).
+
+        :param targets: targets in original units ``[N, obs_dim + 1]`` (see :meth:`targets`), or ``None``.
+        """
+        if targets is None:
+            self.output_mean.zero_()
+            self.output_std.fill_(1.0)
+            return
+        if targets.dim() != 2 or targets.shape[1] != self.out_dim or targets.shape[0] < 2:
+            raise ValueError(f"targets must be [N >= 2, {self.out_dim}], got shape {tuple(targets.shape)}")
+        self.output_mean.copy_(targets.mean(dim=0))
+        self.output_std.copy_(targets.std(dim=0).clamp_min(self.min_std))
+
+    def normalize_targets(self, targets: Tensor) -> Tensor:
+        """Original-unit targets -> the standardized units :meth:`forward` predicts.
+
+        :param targets: ``[..., obs_dim + 1]``.
+        :return: same shape.
+        """
+        return (targets - self.output_mean) / self.output_std
+
+    def denormalize(self, mean: Tensor, logvar: Tensor) -> tuple[Tensor, Tensor]:
+        """Standardized ``(mean, logvar)`` from :meth:`forward` -> original units.
+
+        :param mean: ``[..., obs_dim + 1]``.
+        :param logvar: same shape.
+        :return: ``(mean, logvar)`` in original units.
+        """
+        return mean * self.output_std + self.output_mean, logvar + 2.0 * torch.log(self.output_std)
+
+    def _load_from_state_dict(self, state_dict: dict, prefix: str, *args: object, **kwargs: object) -> None:  # type: ignore[override]
+        # State dicts saved before output standardization existed carry no output normalizer: identity.
+        for name, default in (("output_mean", 0.0), ("output_std", 1.0)):
+            state_dict.setdefault(prefix + name, torch.full((self.out_dim,), default, device=self.device))
+        super()._load_from_state_dict(state_dict, prefix, *args, **kwargs)  # type: ignore[arg-type]
+
     # ------------------------------------------------------------------ forward
     def _layer_tensors(self, use_target: bool) -> tuple[list[Tensor], list[Tensor], Tensor, Tensor]:
         if not use_target:
@@ -286,9 +352,9 @@ class ProbabilisticEnsemble(nn.Module):
         :param obs: observations ``[N, obs_dim]``.
         :param actions: actions ``[N, act_dim]``.
         :param use_target: use the target parameters.
-        :return: ``(mean, logvar)``, each ``[B, N, obs_dim + 1]``.
+        :return: ``(mean, logvar)`` in original units, each ``[B, N, obs_dim + 1]``.
         """
-        return self.forward(self.normalize_inputs(obs, actions), use_target=use_target)
+        return self.denormalize(*self.forward(self.normalize_inputs(obs, actions), use_target=use_target))
 
     def _grouped_forward(self, x: Tensor, member_idx: Tensor, use_target: bool) -> tuple[Tensor, Tensor]:
         """Evaluate row ``n`` with member ``member_idx[n]`` only (rows grouped by member, padded, one bmm)."""
@@ -379,6 +445,9 @@ class ProbabilisticEnsemble(nn.Module):
         else:
             noise = torch.randn(mean.shape, device=mean.device, dtype=mean.dtype, generator=generator)
             out = mean + torch.exp(0.5 * logvar) * noise
+        out = torch.addcmul(self.output_mean, out, self.output_std)  # standardized -> original units
+        if self.target == "next_obs":
+            return out[:, : self.obs_dim].contiguous(), out[:, self.obs_dim]
         obs_t = _as_float_tensor(obs, self.device, "obs")
         return obs_t + out[:, : self.obs_dim], out[:, self.obs_dim]
 
@@ -396,5 +465,5 @@ class ProbabilisticEnsemble(nn.Module):
     def extra_repr(self) -> str:
         return (
             f"obs_dim={self.obs_dim}, act_dim={self.act_dim}, ensemble_size={self.ensemble_size}, "
-            f"hidden_sizes={self.hidden_sizes}"
+            f"hidden_sizes={self.hidden_sizes}, target={self.target}"
         )

@@ -92,13 +92,21 @@ def _check_choice(name: str, value: str, choices: tuple[str, ...]) -> None:
 class EnsembleTrainer:
     """Fits a :class:`ProbabilisticEnsemble` on transitions with one of the NLL / L2 / FDIV / UDUC losses.
 
-    Each call to :meth:`fit` is one training round: it refits the input normalizer, splits off a holdout set
-    (``holdout_ratio`` of the rows, at most ``max_holdout``), draws a fresh bootstrap per member from the
-    remaining rows and trains with Adam on mini-batches of ``batch_size`` rows per member until the holdout
-    score (``holdout_metric``) has not improved by a relative ``improvement_threshold`` for ``patience``
-    epochs (or ``max_epochs`` / ``max_steps`` are reached). Each member's best weights (by its own holdout
-    score, any improvement counts; the threshold only drives early stopping) are restored at the end; ``num_elites`` optionally picks the best members for random-member
-    prediction.
+    Each call to :meth:`fit` is one training round: it refits the input normalizer (and, with
+    ``target_normalization``, the output standardization), splits off a holdout set (``holdout_ratio`` of the
+    rows, at most ``max_holdout``), draws a fresh bootstrap per member from the remaining rows and trains with
+    Adam on mini-batches of ``batch_size`` rows per member until the holdout score (``holdout_metric``) has not
+    improved by a relative ``improvement_threshold`` for ``patience`` epochs (or ``max_epochs`` /
+    ``max_steps`` are reached). Each member's best weights (by its own holdout score, any improvement counts;
+    the threshold only drives early stopping) are restored at the end; ``num_elites`` optionally picks the
+    best members for random-member prediction.
+
+    Early stopping compares each epoch with the score at the last *significant* improvement (as MBPO's
+    ``_save_best`` and mbrl-lib do), not with the running best: a model that improves steadily by less than
+    ``improvement_threshold`` per epoch keeps training until its gains since the last reset add up to the
+    threshold. With ``reset_best_per_round`` (default, MBPO) a round's best score starts empty, so the round
+    always keeps its own training: the previous weights' score on a freshly drawn holdout set is not a fair
+    reference, since those weights were trained on most of its rows.
 
     Bootstrap (``bootstrap``):
 
@@ -136,6 +144,12 @@ class EnsembleTrainer:
     :param fdiv_noise_scale: FDIV inputs are drawn from ``N(data mean, (scale * data std)^2)``.
     :param holdout_metric: early-stopping score, ``"mse"`` of the mean or ``"nll"``.
     :param max_grad_norm: clip the global gradient norm (``None``: no clipping, the norm is still logged).
+    :param target_normalization: standardize the regression targets per output dimension (mean and std of the
+        round's data, undone in :meth:`ProbabilisticEnsemble.predict`); without it the raw targets are fitted
+        (the walker's velocity deltas have std 6-10, which leaves a freshly initialised model on a plateau for
+        hundreds of steps).
+    :param reset_best_per_round: start every round's best score empty (MBPO); ``False`` scores the round's
+        starting weights first and restores them when no epoch beats them.
     :param task: task name used to look up Table 5 when ``reg_coef`` is ``None``.
     :param seed: seed of the trainer's random generator (bootstrap, batches, samples).
     :param progress: show a rich progress bar over epochs.
@@ -165,6 +179,8 @@ class EnsembleTrainer:
         fdiv_noise_scale: float = 5.0,
         holdout_metric: str = "mse",
         max_grad_norm: float | None = None,
+        target_normalization: bool = True,
+        reset_best_per_round: bool = True,
         task: str | None = None,
         seed: int | None = None,
         progress: bool = False,
@@ -214,7 +230,11 @@ class EnsembleTrainer:
         self.fdiv_noise_scale = float(fdiv_noise_scale)
         self.holdout_metric = holdout_metric
         self.max_grad_norm = max_grad_norm
+        self.target_normalization = bool(target_normalization)
+        self.reset_best_per_round = bool(reset_best_per_round)
         self.progress = progress
+        #: per-output-dimension held-out R^2 of the last :meth:`fit` (``[obs_dim + 1]``, delta obs then reward)
+        self.last_r2: Tensor | None = None
         self.optimizer = _make_adam(ensemble.ordered_parameters(), lr=lr, weight_decay=weight_decay)
         self.generator = torch.Generator(device=ensemble.device)
         if seed is not None:
@@ -365,6 +385,34 @@ class EnsembleTrainer:
         out["disagreement"] = disagreement / x.shape[0]
         return out
 
+    @torch.no_grad()
+    def r2(self, x: Tensor, obs: Tensor, y_raw: Tensor, chunk: int = 10_000) -> Tensor:
+        """Per-dimension R^2 of the ensemble-mean prediction of ``[delta obs, reward]``, in original units.
+
+        ``1 - SSE_d / SST_d`` over the rows; with ``target="next_obs"`` the prediction is turned into a delta
+        first, so the figure means the same for both targets. Dimensions with (near) zero variance are NaN.
+
+        :param x: normalized inputs ``[N, in]``.
+        :param obs: the rows' observations ``[N, obs_dim]`` (original units).
+        :param y_raw: targets in original units (:meth:`ProbabilisticEnsemble.targets`).
+        :param chunk: rows per forward pass.
+        :return: ``[obs_dim + 1]``.
+        """
+        ens = self.ensemble
+        preds = []
+        for start in range(0, x.shape[0], chunk):
+            mean, logvar = ens(x[start : start + chunk])
+            preds.append(ens.denormalize(mean.mean(dim=0), logvar[0])[0])
+        pred = torch.cat(preds)
+        truth = y_raw.clone()
+        if ens.target == "next_obs":
+            pred[:, : ens.obs_dim] -= obs
+            truth[:, : ens.obs_dim] -= obs
+        sse = (truth - pred).square().sum(dim=0)
+        sst = (truth - truth.mean(dim=0)).square().sum(dim=0)
+        r2 = 1.0 - sse / sst.clamp_min(1e-12)
+        return torch.where(sst > 1e-10 * truth.shape[0], r2, torch.full_like(r2, float("nan")))
+
     # ------------------------------------------------------------------ training round
     def fit(
         self,
@@ -387,7 +435,9 @@ class EnsembleTrainer:
         :param progress: overrides the constructor's ``progress``.
         :return: floats for logging (keys without prefix): ``train_loss``, ``train_nll``, ``regularizer``,
             ``grad_norm`` (last-epoch means per member), ``holdout_mse``, ``holdout_nll``, ``holdout_logvar``,
-            ``disagreement`` (after restoring the best weights), ``epochs``, ``train_steps``, ``n_train``,
+            ``disagreement`` (after restoring the best weights; in the standardized units the model fits when
+            ``target_normalization`` is on), ``holdout_r2`` (mean over output dims of :meth:`r2` on the
+            holdout rows; per dimension in :attr:`last_r2`), ``epochs``, ``train_steps``, ``n_train``,
             ``n_holdout``, ``fit_time_s``.
         """
         t0 = time.perf_counter()
@@ -402,7 +452,9 @@ class EnsembleTrainer:
 
         ens.fit_normalizer(obs_t, act_t)
         x_all = ens.normalize_inputs(obs_t, act_t)
-        y_all = torch.cat([next_t - obs_t, rew_t.unsqueeze(-1)], dim=-1)
+        y_raw = ens.targets(obs_t, next_t, rew_t)
+        ens.fit_output_normalizer(y_raw if self.target_normalization else None)
+        y_all = ens.normalize_targets(y_raw)
         n = x_all.shape[0]
         n_holdout = min(self.max_holdout, int(n * self.holdout_ratio))
         if self.holdout_ratio > 0 and self.max_holdout > 0:
@@ -425,7 +477,12 @@ class EnsembleTrainer:
         params = ens.ordered_parameters()
         best_params = [p.detach().clone() for p in params]
         if n_holdout > 0:
-            best_score = self.evaluate(x_hold, y_hold)[self.holdout_metric]
+            if self.reset_best_per_round:
+                best_score = torch.full((n_members,), math.inf, device=device)
+            else:
+                best_score = self.evaluate(x_hold, y_hold)[self.holdout_metric]
+            # Reference for "significant": the score at the last significant improvement (not the running best).
+            ref_score = best_score.clone()
         epochs_since_update = 0
         epoch = 0
         steps = 0
@@ -475,9 +532,8 @@ class EnsembleTrainer:
                     # round's starting weights whenever a round gains < 1%, and a model refitted every 250
                     # env steps with few gradient steps per round would then never accumulate learning.
                     better = score < best_score
-                    significant = (best_score - score) / best_score.abs().clamp_min(
-                        1e-12
-                    ) > self.improvement_threshold
+                    gain = (ref_score - score) / ref_score.abs().clamp_min(1e-12)
+                    significant = torch.isinf(ref_score) | (gain > self.improvement_threshold)
                     if bool(better.any()):
                         mask = better.view(-1, 1, 1)
                         best_params = [
@@ -486,6 +542,7 @@ class EnsembleTrainer:
                         ]
                         best_score = torch.where(better, score, best_score)
                     if bool(significant.any()):
+                        ref_score = torch.where(significant, score, ref_score)
                         epochs_since_update = 0
                     else:
                         epochs_since_update += 1
@@ -503,8 +560,10 @@ class EnsembleTrainer:
             ens.update_target(self.target_rho)
         self.num_rounds += 1
 
+        eval_idx = hold_idx if n_holdout > 0 else train_idx
         x_eval, y_eval = (x_hold, y_hold) if n_holdout > 0 else (x_train, y_train)
         final = self.evaluate(x_eval, y_eval)
+        self.last_r2 = self.r2(x_eval, obs_t[eval_idx], y_raw[eval_idx])
         if self.num_elites is not None and self.num_elites < n_members:
             ens.set_elites(torch.argsort(final[self.holdout_metric])[: self.num_elites])
 
@@ -521,6 +580,7 @@ class EnsembleTrainer:
             "holdout_nll": float(final["nll"].mean()),
             "holdout_logvar": float(final["logvar"].mean()),
             "disagreement": float(final["disagreement"]),
+            "holdout_r2": float(torch.nanmean(self.last_r2)),
             "epochs": float(epoch),
             "train_steps": float(steps),
             "n_train": float(n_train),

@@ -287,6 +287,18 @@ class DMControlEnv(gymnasium.Env[np.ndarray, np.ndarray]):
         """dm_control observation keys, in the order they are concatenated."""
         return self._obs_keys
 
+    @property
+    def observation_groups(self) -> dict[str, tuple[int, int]]:
+        """``{dm_control observation key: (start, stop)}`` slices of the flat observation (e.g. the walker's
+        ``orientations``, ``height``, ``velocity``)."""
+        groups: dict[str, tuple[int, int]] = {}
+        start = 0
+        for key, spec in self.dm_env.observation_spec().items():
+            stop = start + int(np.prod(spec.shape))
+            groups[key] = (start, stop)
+            start = stop
+        return groups
+
     def _flatten(self, obs: Mapping[str, Any]) -> np.ndarray:
         return np.concatenate([np.asarray(obs[k], dtype=np.float32).ravel() for k in self._obs_keys])
 

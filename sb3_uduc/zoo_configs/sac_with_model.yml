@@ -68,20 +68,31 @@ UDUC/HumanoidWalk-v0: &humanoid_paper
   reg_coef: {nll: 0.0, l2: 0.01, fdiv: 0.0001, uduc: 0.001}   # Table 5, humanoid_walk
 
 # ---------------------------------------------------------------------------------------------------------
-# CPU-sized entries (not the paper's settings): 2x256 SAC nets, 1 SAC update per env step, shorter runs.
-# Measured scale on 2 cores: SAC [256, 256] ~50 gradient steps/s; 1.5e4 steps of this config ~500 s.
+# CPU-sized entries (not the paper's settings): a real MBPO at a size that runs on one CPU core — 2x256 SAC
+# nets, 10 SAC updates per env step on mostly-model data, 2e4 env steps. Reasons, value by value (numbers in
+# BENCHMARKS.md, "Sample efficiency" and "Model quality"):
+#   gradient_steps 10: MBPO's gain comes from many cheap updates on model data (paper: 20); 10 is the most
+#     that fits a 2e4-step run in well under an hour on one core with the fast SAC update (2e5 updates).
+#   target_update_interval 1: SB3 counts it inside one train() call; Polyak with tau 0.005 after every update
+#     (MBPO's and SB3's default).
+#   learning_starts 1000: 1000 uniformly random steps (one episode) before the first model fit; MBPO's 5000
+#     would spend a quarter of a 2e4-step budget on random actions.
+#   model_max_steps 200, model_lr 1e-3: warm-started model updates capped at 200 gradient steps reach held-out
+#     R^2 within ~0.02 of the same model trained to convergence on walker_stand data (model_quality.py) at
+#     ~2-5 s per update, a small share of the run; standardized targets (the trainer's default
+#     target_normalization) are what make 200 steps enough.
+#   model_train_freq 250, rollouts_per_step 400, rollout length 1, retain_epochs 1, real_ratio 0.05: MBPO's
+#     and Table 4's values, kept.
 
 UDUC/WalkerStand-v0@cpu: &walker_cpu
   <<: *walker_paper
-  n_timesteps: !!float 1.5e4
-  gradient_steps: 1
-  target_update_interval: 1   # SB3 counts the interval inside one train() call: with 1 step per call, 4 == 1
+  n_timesteps: !!float 2e4
+  gradient_steps: 10
+  target_update_interval: 1
   learning_starts: 1000
   buffer_size: 100000
   policy_kwargs: "dict(net_arch=[256, 256])"
-  # Model training on a CPU budget (not the paper's): at most 50 gradient steps per model update (the
-  # ensemble is warm-started and every holdout gain is kept, so training accumulates) and a larger lr.
-  model_max_steps: 50
+  model_max_steps: 200
   model_lr: !!float 1e-3
 
 UDUC/WalkerWalk-v0@cpu:
