@@ -1,13 +1,28 @@
-"""Sample efficiency: evaluation return vs env steps for SAC and SACWithModel (nll = MBPO, uduc = MBPO+UDUC).
+"""Sample efficiency: evaluation return vs env steps of SAC and SACWithModel, several seeds, resumable.
 
-All learners use the same zoo entry (default ``UDUC/WalkerStand-v0@cpu``: 2x256 SAC nets, 1 gradient step per
-env step; SAC keeps only the SAC keyword arguments). Every ``--eval-freq`` env steps SB3's ``EvalCallback``
-runs ``--eval-episodes`` deterministic episodes on a separate env. Writes ``<out>/sample_efficiency.csv``
-(one row per learner and evaluation), ``<out>/sample_efficiency.json`` (settings, wall times),
-``<out>/sample_efficiency.png`` and SB3's ``<out>/evaluations_<learner>/evaluations.npz``.
+Learners (all from one zoo entry, default ``UDUC/WalkerStand-v0@cpu``):
 
-    python benchmarks/sample_efficiency.py                                   # the recorded run (~16 min, loaded)
-    python benchmarks/sample_efficiency.py --steps 3000 --eval-freq 500      # a quick look
+- ``sac``: SAC at 1 gradient step per env step (what a user would pick instead of a model-based learner);
+- ``sac-utd``: SAC at the entry's ``gradient_steps`` (the model-based learners' update rate), so the gain of
+  the model can be told apart from the gain of the extra updates;
+- ``nll``: SACWithModel with the plain NLL loss (MBPO);
+- ``uduc``: SACWithModel with the UDUC loss (MBPO+UDUC).
+
+The SAC learners are :class:`sb3_uduc.FastSAC` (SB3's SAC with the same fast update SACWithModel uses, and
+the entry's ``ent_coef_lr``), so the comparison differs only in the model. Every ``--eval-freq`` env steps
+each learner plays ``--eval-episodes`` deterministic episodes on a separate env reset with seeds
+``10_000 + i`` (the same initial states for every learner and evaluation: common random numbers).
+
+Each finished (learner, seed) run is appended as one JSON line to ``<out>/runs.jsonl`` (curve, wall time,
+time split, per-model-update statistics) and skipped when the command is run again, so the benchmark can be
+run in pieces, in parallel (one process per core, e.g. ``--learners sac nll`` and ``--learners sac-utd uduc``),
+and across sessions; processes on the same folder take runs from one list (claim files in ``<out>/claims``). ``--report`` (or the end of every run) rewrites ``<out>/curves.csv``,
+``<out>/summary.json`` and ``<out>/sample_efficiency.png`` (median and IQR over seeds) from the JSONL.
+
+    python benchmarks/sample_efficiency.py                                     # the recorded study
+    python benchmarks/sample_efficiency.py --learners nll --seeds 0 --steps 3000 --eval-freq 1000 \\
+        --out /tmp/se_quick                                                    # a quick look
+    python benchmarks/sample_efficiency.py --report                            # tables and figure only
 """
 
 from __future__ import annotations
@@ -16,6 +31,7 @@ import argparse
 import csv
 import json
 import os
+import platform
 import time
 from pathlib import Path
 from typing import Any
@@ -26,68 +42,251 @@ import numpy as np
 import torch as th
 from rich.console import Console
 from rich.table import Table
-from stable_baselines3 import SAC
-from stable_baselines3.common.callbacks import EvalCallback
-from stable_baselines3.common.monitor import Monitor
+from stable_baselines3.common.callbacks import BaseCallback
 
+from sb3_uduc import tune_malloc
 from sb3_uduc.envs import make_env
+from sb3_uduc.fast_sac import FastSAC
 from sb3_uduc.sac_with_model import SACWithModel
 from sb3_uduc.train import resolve_hyperparams
 
-#: learner name -> (algo for resolve_hyperparams, fixed overrides)
-LEARNERS: dict[str, tuple[str, dict[str, Any]]] = {
-    "sac": ("sac", {}),
-    "nll": ("sac_with_model", {"model_loss": "nll"}),
-    "uduc": ("sac_with_model", {"model_loss": "uduc"}),
+LEARNERS: tuple[str, ...] = ("sac", "sac-utd", "nll", "uduc")
+LABELS: dict[str, str] = {
+    "sac": "SAC (1 update/step)",
+    "sac-utd": "SAC (matched updates/step)",
+    "nll": "MBPO (nll)",
+    "uduc": "MBPO+UDUC",
 }
+EVAL_SEED_BASE = 10_000
 
 
-def run_one(name: str, args: argparse.Namespace) -> dict[str, Any]:
-    """Train one learner with periodic evaluation.
+class SeededEvalCallback(BaseCallback):
+    """Every ``eval_freq`` env steps: ``n_episodes`` deterministic episodes, episode ``i`` reset with seed
+    ``seed_base + i``.
 
-    :param name: key of :data:`LEARNERS`
-    :param args: parsed arguments
-    :return: evaluation curve and wall time
+    :param env_id: evaluation env ID
+    :param eval_freq: env steps between evaluations
+    :param n_episodes: episodes per evaluation
+    :param seed_base: seed of the first episode
     """
-    algo, fixed = LEARNERS[name]
-    overrides: dict[str, Any] = dict(fixed)
-    if args.learning_starts is not None:
-        overrides["learning_starts"] = args.learning_starts
-    kwargs, _ = resolve_hyperparams(args.env, None, args.variant, algo, overrides)
+
+    def __init__(self, env_id: str, eval_freq: int, n_episodes: int, seed_base: int = EVAL_SEED_BASE) -> None:
+        super().__init__(verbose=0)
+        self.env = make_env(env_id)
+        self.eval_freq = int(eval_freq)
+        self.n_episodes = int(n_episodes)
+        self.seed_base = int(seed_base)
+        self.timesteps: list[int] = []
+        self.returns: list[list[float]] = []
+        self.eval_s = 0.0
+
+    def evaluate(self) -> list[float]:
+        """Play the evaluation episodes with the current policy.
+
+        :return: one return per episode
+        """
+        out = []
+        for i in range(self.n_episodes):
+            obs, _ = self.env.reset(seed=self.seed_base + i)
+            total, done = 0.0, False
+            while not done:
+                action, _ = self.model.predict(obs, deterministic=True)
+                obs, reward, terminated, truncated, _ = self.env.step(action)
+                total += float(reward)
+                done = terminated or truncated
+            out.append(total)
+        return out
+
+    def _on_step(self) -> bool:
+        if self.num_timesteps % self.eval_freq == 0:
+            t0 = time.perf_counter()
+            self.timesteps.append(int(self.num_timesteps))
+            self.returns.append(self.evaluate())
+            self.eval_s += time.perf_counter() - t0
+        return True
+
+
+class ModelStatsCallback(BaseCallback):
+    """Collects ``SACWithModel.last_model_stats`` after every model update."""
+
+    def __init__(self) -> None:
+        super().__init__(verbose=0)
+        self.updates: list[dict[str, float]] = []
+        self._seen = 0
+
+    def _on_step(self) -> bool:
+        n = int(getattr(self.model, "_n_model_updates", 0))
+        if n > self._seen:
+            self._seen = n
+            stats = dict(getattr(self.model, "last_model_stats", {}))
+            keep = ("num_timesteps", "holdout_r2", "train_steps", "epochs", "fit_time_s", "n_train")
+            self.updates.append(
+                {k: round(float(v), 5) for k, v in stats.items() if k in keep or k.startswith("holdout_r2_")}
+            )
+        return True
+
+
+def build(name: str, args: argparse.Namespace, seed: int) -> Any:
+    """The learner ``name`` built from the zoo entry.
+
+    :param name: one of :data:`LEARNERS`
+    :param args: parsed arguments
+    :param seed: training seed
+    :return: an SB3 algorithm
+    """
+    if name in ("sac", "sac-utd"):
+        kwargs, _ = resolve_hyperparams(args.env, None, args.variant, "sac_with_model", {})
+        keep = set(FastSAC.valid_kwargs())
+        kwargs = {k: v for k, v in kwargs.items() if k in keep or k == "policy"}
+        if name == "sac":
+            kwargs["gradient_steps"] = 1
+        policy = kwargs.pop("policy")
+        return FastSAC(policy, make_env(args.env), seed=seed, device="cpu", **kwargs)
+    kwargs, _ = resolve_hyperparams(args.env, None, args.variant, "sac_with_model", {"model_loss": name})
     policy = kwargs.pop("policy")
-    env = Monitor(make_env(args.env))
-    if algo == "sac":
-        model: Any = SAC(policy, env, seed=args.seed, device="cpu", **kwargs)
-    else:
-        model = SACWithModel(policy, env, seed=args.seed, device="cpu", zoo_variant=None, **kwargs)
-    eval_cb = EvalCallback(
-        Monitor(make_env(args.env)),
-        n_eval_episodes=args.eval_episodes,
-        eval_freq=args.eval_freq,
-        deterministic=True,
-        log_path=str(
-            Path(args.out) / f"evaluations_{name}"
-        ),  # EvalCallback records results only with a log path
-        verbose=0,
-    )
+    return SACWithModel(policy, make_env(args.env), seed=seed, device="cpu", zoo_variant=None, **kwargs)
+
+
+def run_one(name: str, seed: int, args: argparse.Namespace, console: Console) -> dict[str, Any]:
+    """Train one learner with periodic seeded evaluation.
+
+    :param name: one of :data:`LEARNERS`
+    :param seed: training seed
+    :param args: parsed arguments
+    :param console: rich console for progress lines
+    :return: the run's record (one JSON line)
+    """
+    model = build(name, args, seed)
+    eval_cb = SeededEvalCallback(args.env, args.eval_freq, args.eval_episodes)
+    stats_cb = ModelStatsCallback()
     t0 = time.perf_counter()
-    model.learn(args.steps, callback=eval_cb, progress_bar=not args.no_progress)
+    model.learn(args.steps, callback=[eval_cb, stats_cb], progress_bar=args.progress)
     wall = time.perf_counter() - t0
-    results = np.asarray(eval_cb.evaluations_results, dtype=float)
-    return {
+    record = {
         "learner": name,
-        "timesteps": [int(t) for t in eval_cb.evaluations_timesteps],
-        "mean": results.mean(axis=1).tolist() if results.size else [],
-        "std": results.std(axis=1).tolist() if results.size else [],
-        "wall_s": wall,
-        "timings": dict(getattr(model, "timings", {})),
+        "seed": seed,
+        "env": args.env,
+        "variant": args.variant,
+        "steps": args.steps,
+        "gradient_steps": int(model.gradient_steps),
+        "timesteps": eval_cb.timesteps,
+        "returns": eval_cb.returns,
+        "wall_s": round(wall, 1),
+        "eval_s": round(eval_cb.eval_s, 1),
+        "timings": {k: round(v, 1) for k, v in dict(getattr(model, "timings", {})).items()},
+        "model_updates": stats_cb.updates,
+        "load_avg": [round(x, 2) for x in os.getloadavg()],
+        "host": platform.node(),
+        "finished": time.strftime("%Y-%m-%d %H:%M:%S"),
     }
+    final = np.median(eval_cb.returns[-1]) if eval_cb.returns else float("nan")
+    console.print(f"{name} seed {seed}: {wall / 60:.1f} min, final median return {final:.1f}")
+    return record
 
 
-def plot(runs: list[dict[str, Any]], path: Path, title: str) -> None:
-    """Return-vs-steps curves (mean ± std over evaluation episodes).
+def load_runs(path: Path) -> list[dict[str, Any]]:
+    """The finished runs of ``runs.jsonl`` (later duplicates of a (learner, seed) win).
 
-    :param runs: outputs of :func:`run_one`
+    :param path: JSONL path
+    :return: runs
+    """
+    if not path.exists():
+        return []
+    by_key: dict[tuple[str, int], dict[str, Any]] = {}
+    for line in path.read_text().splitlines():
+        if line.strip():
+            run = json.loads(line)
+            by_key[(run["learner"], int(run["seed"]))] = run
+    return list(by_key.values())
+
+
+def claim(out: Path, name: str, seed: int) -> bool:
+    """Claim the (learner, seed) run for this process (a claim file created exclusively).
+
+    A claim left by a process that no longer runs (killed, or from an earlier session) is taken over.
+
+    :param out: results folder
+    :param name: learner
+    :param seed: seed
+    :return: whether this process may run it
+    """
+    folder = out / "claims"
+    folder.mkdir(exist_ok=True)
+    path = folder / f"{name}-{seed}"
+    me = f"{platform.node()} {os.getpid()}"
+    for _ in range(2):
+        try:
+            fd = os.open(path, os.O_CREAT | os.O_EXCL | os.O_WRONLY)
+        except FileExistsError:
+            host, _, pid = path.read_text().partition(" ")
+            alive = (
+                host == platform.node() and pid.strip().isdigit() and Path(f"/proc/{pid.strip()}").exists()
+            )
+            if alive and pid.strip() != str(os.getpid()):
+                return False
+            path.unlink(missing_ok=True)  # stale: its process is gone
+            continue
+        with os.fdopen(fd, "w") as fh:
+            fh.write(me)
+        return True
+    return False
+
+
+def report(out: Path, console: Console) -> None:
+    """Rewrite ``curves.csv``, ``summary.json`` and ``sample_efficiency.png`` from ``runs.jsonl``.
+
+    :param out: results folder
+    :param console: rich console for the table
+    """
+    runs = load_runs(out / "runs.jsonl")
+    if not runs:
+        console.print("no finished runs yet")
+        return
+    learners = [n for n in LEARNERS if any(r["learner"] == n for r in runs)]
+    with (out / "curves.csv").open("w", newline="") as fh:
+        writer = csv.writer(fh)
+        writer.writerow(["learner", "seed", "timesteps", "mean_return", "median_return"])
+        for run in sorted(runs, key=lambda r: (LEARNERS.index(r["learner"]), r["seed"])):
+            for t, rets in zip(run["timesteps"], run["returns"], strict=True):
+                writer.writerow(
+                    [run["learner"], run["seed"], t, f"{np.mean(rets):.2f}", f"{np.median(rets):.2f}"]
+                )
+    summary: dict[str, Any] = {}
+    for name in learners:
+        group = [r for r in runs if r["learner"] == name]
+        n_points = min(len(r["timesteps"]) for r in group)
+        steps = group[0]["timesteps"][:n_points]
+        per_seed = np.array([[np.mean(rets) for rets in r["returns"][:n_points]] for r in group])
+        summary[name] = {
+            "seeds": sorted(int(r["seed"]) for r in group),
+            "timesteps": steps,
+            "median": np.median(per_seed, axis=0).round(1).tolist(),
+            "q25": np.percentile(per_seed, 25, axis=0).round(1).tolist(),
+            "q75": np.percentile(per_seed, 75, axis=0).round(1).tolist(),
+            "wall_min": [round(r["wall_s"] / 60, 1) for r in group],
+            "timings_s": [r["timings"] for r in group],
+        }
+    (out / "summary.json").write_text(json.dumps(summary, indent=2))
+    plot(summary, out / "sample_efficiency.png", f"{runs[0]['env']} ({runs[0]['variant']} config)")
+    table = Table(title="evaluation return: median over seeds of the mean over episodes")
+    table.add_column("env steps", justify="right")
+    for name in learners:
+        table.add_column(f"{name} (n={len(summary[name]['seeds'])})", justify="right")
+    all_steps = sorted({t for name in learners for t in summary[name]["timesteps"]})
+    for t in all_steps:
+        cells = []
+        for name in learners:
+            s = summary[name]
+            cells.append(f"{s['median'][s['timesteps'].index(t)]:.0f}" if t in s["timesteps"] else "")
+        table.add_row(str(t), *cells)
+    table.add_row("wall min", *(", ".join(f"{w:.0f}" for w in summary[n]["wall_min"]) for n in learners))
+    console.print(table)
+
+
+def plot(summary: dict[str, Any], path: Path, title: str) -> None:
+    """Median and IQR over seeds of the evaluation return vs env steps.
+
+    :param summary: as written to ``summary.json``
     :param path: PNG path
     :param title: figure title
     """
@@ -96,17 +295,16 @@ def plot(runs: list[dict[str, Any]], path: Path, title: str) -> None:
     matplotlib.use("Agg")
     import matplotlib.pyplot as plt
 
-    labels = {"sac": "SAC", "nll": "MBPO (nll)", "uduc": "MBPO+UDUC"}
     fig, ax = plt.subplots(figsize=(6.5, 4.0))
-    for run in runs:
-        t, m, s = np.array(run["timesteps"]), np.array(run["mean"]), np.array(run["std"])
-        ax.plot(t, m, marker="o", ms=3, label=labels.get(run["learner"], run["learner"]))
-        ax.fill_between(t, m - s, m + s, alpha=0.2)
+    for name, s in summary.items():
+        t = np.array(s["timesteps"])
+        ax.plot(t, s["median"], marker="o", ms=3, label=f"{LABELS.get(name, name)} (n={len(s['seeds'])})")
+        ax.fill_between(t, s["q25"], s["q75"], alpha=0.2)
     ax.set_xlabel("env steps")
-    ax.set_ylabel("evaluation return")
+    ax.set_ylabel("evaluation return (median, IQR over seeds)")
     ax.set_title(title, fontsize=9)
     ax.grid(alpha=0.3)
-    ax.legend()
+    ax.legend(fontsize=8)
     fig.tight_layout()
     fig.savefig(path, dpi=120)
     plt.close(fig)
@@ -116,53 +314,42 @@ def main() -> None:
     p = argparse.ArgumentParser(description=__doc__.splitlines()[0])
     p.add_argument("--env", default="UDUC/WalkerStand-v0")
     p.add_argument("--variant", default="cpu")
-    p.add_argument("--learners", nargs="+", default=list(LEARNERS), choices=list(LEARNERS))
-    p.add_argument("--steps", type=int, default=8000, help="env steps per learner")
-    p.add_argument("--learning-starts", type=int, default=None, help="override the entry's learning_starts")
-    p.add_argument("--eval-freq", type=int, default=1000)
-    p.add_argument("--eval-episodes", type=int, default=2)
-    p.add_argument("--seed", type=int, default=0)
+    p.add_argument(
+        "--learners",
+        nargs="+",
+        default=["nll", "uduc", "sac-utd", "sac"],
+        choices=list(LEARNERS),
+        help="in this order within each seed; several processes on the same --out share the work",
+    )
+    p.add_argument("--seeds", nargs="+", type=int, default=[0, 1, 2])
+    p.add_argument("--steps", type=int, default=20_000, help="env steps per run")
+    p.add_argument("--eval-freq", type=int, default=2000)
+    p.add_argument("--eval-episodes", type=int, default=10)
     p.add_argument("--threads", type=int, default=1)
-    p.add_argument("--no-progress", action="store_true")
-    p.add_argument("--out", default="benchmarks/results")
+    p.add_argument("--progress", action="store_true", help="SB3's progress bar")
+    p.add_argument("--report", action="store_true", help="only rewrite the tables and figure")
+    p.add_argument("--out", default="benchmarks/results/sample_efficiency")
     args = p.parse_args()
     th.set_num_threads(args.threads)
+    tune_malloc()
     console = Console(width=120)
     out = Path(args.out)
     out.mkdir(parents=True, exist_ok=True)
-    runs = []
-    for name in args.learners:
-        console.print(f"[bold]{name}[/bold] on {args.env} ({args.variant}), {args.steps} steps")
-        runs.append(run_one(name, args))
-    with (out / "sample_efficiency.csv").open("w", newline="") as fh:
-        writer = csv.writer(fh)
-        writer.writerow(["learner", "timesteps", "mean_return", "std_return"])
-        for run in runs:
-            for t, m, s in zip(run["timesteps"], run["mean"], run["std"], strict=True):
-                writer.writerow([run["learner"], t, f"{m:.2f}", f"{s:.2f}"])
-    meta = {
-        "env": args.env,
-        "variant": args.variant,
-        "steps": args.steps,
-        "learning_starts": args.learning_starts,
-        "eval_freq": args.eval_freq,
-        "eval_episodes": args.eval_episodes,
-        "seed": args.seed,
-        "threads": args.threads,
-        "load_avg_1min_at_end": os.getloadavg()[0],
-        "runs": runs,
-    }
-    (out / "sample_efficiency.json").write_text(json.dumps(meta, indent=2))
-    plot(runs, out / "sample_efficiency.png", f"{args.env} ({args.variant} config), seed {args.seed}")
-    table = Table(title="evaluation return (mean over episodes)")
-    table.add_column("env steps", justify="right")
-    for run in runs:
-        table.add_column(run["learner"], justify="right")
-    for i, t in enumerate(runs[0]["timesteps"]):
-        table.add_row(str(t), *(f"{r['mean'][i]:.1f}" if i < len(r["mean"]) else "" for r in runs))
-    table.add_row("wall s", *(f"{r['wall_s']:.0f}" for r in runs))
-    console.print(table)
-    console.print(f"wrote {out}/sample_efficiency.{{csv,json,png}}")
+    if not args.report:
+        # Seed-major order: every learner's seed 0 first, so a partial study is already a comparison.
+        for seed in args.seeds:
+            for name in args.learners:
+                done = {(r["learner"], int(r["seed"])) for r in load_runs(out / "runs.jsonl")}
+                if (name, seed) in done or not claim(out, name, seed):
+                    continue
+                console.print(
+                    f"[bold]{name}[/bold] seed {seed} on {args.env} ({args.variant}), {args.steps} steps"
+                )
+                record = run_one(name, seed, args, console)
+                with (out / "runs.jsonl").open("a") as fh:
+                    fh.write(json.dumps(record) + "\n")
+                report(out, console)
+    report(out, console)
 
 
 if __name__ == "__main__":

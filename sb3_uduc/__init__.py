@@ -22,6 +22,7 @@ _LAZY: dict[str, str] = {
     "ModelEnv": "sb3_uduc.model_env",
     "ModelRolloutCallback": "sb3_uduc.callbacks",
     "SACWithModel": "sb3_uduc.sac_with_model",
+    "FastSAC": "sb3_uduc.fast_sac",
     "robust_auc": "sb3_uduc.evaluation.robust_auc",
     "tune_malloc": "sb3_uduc.allocator",
 }

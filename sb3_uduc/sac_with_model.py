@@ -36,6 +36,7 @@ from stable_baselines3.common.vec_env import VecEnv
 
 from sb3_uduc.buffers import MixedReplaySampler, ModelReplayBuffer, sample_observations
 from sb3_uduc.callbacks import ModelRolloutCallback, rollout_length
+from sb3_uduc.fast_sac import fast_sac_train, supports_fast_update
 from sb3_uduc.model_env import ModelEnv
 
 __all__ = ["MODEL_DEFAULTS", "SACWithModel", "UnknownOptionError"]
@@ -73,6 +74,7 @@ MODEL_DEFAULTS: dict[str, Any] = {
     "model_kwargs": None,
     "trainer_kwargs": None,
     "ent_coef_lr": None,
+    "fast_update": True,
     "n_timesteps": None,
 }
 
@@ -162,6 +164,9 @@ class SACWithModel(SAC):
         (e.g. ``patience``, ``holdout_ratio``, ``num_elites``, ``target_update``, ``max_grad_norm``)
     :param ent_coef_lr: learning rate of the entropy temperature (Table 4: 3e-3 walker); ``None``: SB3's
         behaviour (``learning_rate``)
+    :param fast_update: run SAC's gradient steps with :func:`sb3_uduc.fast_sac.fast_sac_train` (the same update
+        as SB3's ``SAC.train()``, with hand-written gradients; several times fewer ops per step), falling back to
+        SB3's own ``train()`` with a warning where it does not apply (e.g. ``use_sde``); ``False``: always SB3's
     :param n_timesteps: default ``total_timesteps`` of :meth:`learn` (set from the zoo config)
     :param zoo_variant: ``"auto"`` (default; see above), ``None`` (never use zoo defaults), or an entry
         variant (``"paper"``, ``"cpu"``) whose values become the defaults
@@ -200,6 +205,7 @@ class SACWithModel(SAC):
     model_kwargs: Mapping[str, Any] | None
     trainer_kwargs: Mapping[str, Any] | None
     ent_coef_lr: float | None
+    fast_update: bool
     n_timesteps: int | None
     synthetic_buffer: ModelReplayBuffer | None
     model_env: ModelEnv | None
@@ -533,13 +539,29 @@ class SACWithModel(SAC):
         self.replay_buffer = MixedReplaySampler(real, self.synthetic_buffer, float(self.real_ratio))  # type: ignore[assignment]
         t0 = time.perf_counter()
         try:
-            super().train(gradient_steps, batch_size)
+            if self._use_fast_update():
+                fast_sac_train(self, gradient_steps, batch_size)
+            else:
+                super().train(gradient_steps, batch_size)
         finally:
             self.replay_buffer = real
         self.timings["sac_train_s"] += time.perf_counter() - t0
         self.logger.record("time/sac_train_s", self.timings["sac_train_s"])
         self.logger.record("time/model_train_s", self.timings["model_train_s"])
         self.logger.record("time/model_rollout_s", self.timings["rollout_s"])
+
+    def _use_fast_update(self) -> bool:
+        if not getattr(self, "fast_update", False):
+            return False
+        ok, reason = supports_fast_update(self)
+        if not ok and not getattr(self, "_fast_update_warned", False):
+            self._fast_update_warned = True
+            warnings.warn(
+                f"SACWithModel: fast_update does not apply ({reason}); using SB3's SAC.train()",
+                UserWarning,
+                stacklevel=3,
+            )
+        return ok
 
     def _update_learning_rate(self, optimizers: list[th.optim.Optimizer] | th.optim.Optimizer) -> None:
         super()._update_learning_rate(optimizers)
