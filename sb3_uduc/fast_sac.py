@@ -758,8 +758,9 @@ class FastSAC(SAC):
 
     def _update_learning_rate(self, optimizers: list[th.optim.Optimizer] | th.optim.Optimizer) -> None:
         super()._update_learning_rate(optimizers)
-        if getattr(self, "ent_coef_lr", None) is not None and self.ent_coef_optimizer is not None:
-            update_learning_rate(self.ent_coef_optimizer, float(self.ent_coef_lr))
+        ent_coef_lr = getattr(self, "ent_coef_lr", None)
+        if ent_coef_lr is not None and self.ent_coef_optimizer is not None:
+            update_learning_rate(self.ent_coef_optimizer, float(ent_coef_lr))
 
     def _excluded_save_params(self) -> list[str]:
         return [*super()._excluded_save_params(), "_fast_update_warned"]
