@@ -24,10 +24,10 @@ from sb3_uduc.allocator import tune_malloc_from_env
 __all__ = ["build_parser", "main"]
 
 _DEFAULT_HELP = (
-    "Without options this runs the DEFAULT sweep (--config default; sized for roughly 15 minutes on 2 CPU "
-    "cores, ~15 min of CPU time): "
+    "Without options this runs the DEFAULT sweep (--config default; about 50 min of CPU time, roughly half "
+    "an hour on 2 cores, estimated from the training runs' speed, not yet timed end to end): "
     "walker_stand, algorithms nll (MBPO), uduc (MBPO+UDUC) and sac (model-free SAC), 1 seed, the CPU-sized "
-    "zoo entry (UDUC/WalkerStand-v0@cpu: 2x256 SAC nets, 1 update per step) trained for 1e4 steps, 5 values "
+    "zoo entry (UDUC/WalkerStand-v0@cpu: 2x256 SAC nets, 10 updates per step) trained for 1e4 steps, 5 values "
     "per parameter (linspace over Table 1's test ranges) and 5 episodes per value. --config paper is the paper's protocol: "
     "20 values, 100 episodes, 5 seeds, nll l2 fdiv uduc, Table 4 hyperparameters (needs a GPU or a cluster: "
     "--backend ray). Explicit options override the preset. Re-running with the same --out resumes."
