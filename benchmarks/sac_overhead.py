@@ -1,7 +1,8 @@
-"""Wall time per env step: SACWithModel vs SB3 SAC with the same gradient steps, on the same task, in one run.
+"""Wall time per env step: SACWithModel vs SAC with the same gradient steps, on the same task, in one run.
 
 Both learners use the SAC settings of the zoo entry (default: the CPU-sized ``UDUC/WalkerStand-v0@cpu``: 2x256
-nets, 1 gradient step per env step); SACWithModel additionally trains its ensemble every ``model_train_freq``
+nets, 10 gradient steps per env step) and the same SAC update (:class:`sb3_uduc.FastSAC` for SAC, SACWithModel's
+default ``fast_update``; ``--sb3-update`` uses SB3's ``SAC.train()`` in both); SACWithModel additionally trains its ensemble every ``model_train_freq``
 steps and rolls out ``rollouts_per_step * model_train_freq`` model transitions. The breakdown splits the wall
 time into SAC updates, model training, model rollouts and the rest (env steps, action selection, buffer
 writes). After a warm-up of ``learning_starts`` random steps each, the two learners train in alternating chunks
@@ -29,15 +30,15 @@ from typing import Any
 import torch as th
 from rich.console import Console
 from rich.table import Table
-from stable_baselines3 import SAC
+from sb3_uduc.fast_sac import FastSAC
 
 from sb3_uduc.allocator import tune_malloc
 from sb3_uduc.sac_with_model import SACWithModel
 from sb3_uduc.train import resolve_hyperparams
 
 
-class TimedSAC(SAC):
-    """SB3 SAC that accumulates the wall time of its ``train()`` calls."""
+class TimedSAC(FastSAC):
+    """FastSAC (SB3's SAC, fast update) that accumulates the wall time of its ``train()`` calls."""
 
     def __init__(self, *args: Any, **kwargs: Any) -> None:
         super().__init__(*args, **kwargs)
@@ -49,23 +50,25 @@ class TimedSAC(SAC):
         self.timings["sac_train_s"] += time.perf_counter() - t0
 
 
-def _make(algo: str, env_id: str, variant: str, learning_starts: int, seed: int) -> Any:
-    kwargs, _ = resolve_hyperparams(env_id, None, variant, "sac" if algo == "SAC" else "sac_with_model")
+def _make(algo: str, env_id: str, variant: str, learning_starts: int, seed: int, fast: bool = True) -> Any:
+    kwargs, _ = resolve_hyperparams(env_id, None, variant, "sac_with_model")
     kwargs["learning_starts"] = learning_starts
     policy = kwargs.pop("policy")
-    cls = TimedSAC if algo == "SAC" else SACWithModel
-    extra = {} if algo == "SAC" else {"zoo_variant": None}
-    return cls(policy, env_id, seed=seed, device="cpu", **kwargs, **extra)
+    if algo == "SAC":
+        keep = set(TimedSAC.valid_kwargs())
+        kwargs = {k: v for k, v in kwargs.items() if k in keep}
+        return TimedSAC(policy, env_id, seed=seed, device="cpu", fast_update=fast, **kwargs)
+    return SACWithModel(policy, env_id, seed=seed, device="cpu", zoo_variant=None, fast_update=fast, **kwargs)
 
 
 def _run_interleaved(
-    env_id: str, variant: str, steps: int, learning_starts: int, seed: int, chunk: int
+    env_id: str, variant: str, steps: int, learning_starts: int, seed: int, chunk: int, fast: bool = True
 ) -> tuple[list[dict[str, Any]], list[float]]:
     """Both learners: a warm-up ``learn(learning_starts)`` each, then the training phase in chunks of ``chunk``
     env steps, SAC and SACWithModel taking turns (which goes first alternates), so that the VM's speed drift
     falls on both alike. Returns the per-learner rows and the per-chunk time ratios SACWithModel / SAC."""
     algos = ("SAC", "SACWithModel")
-    models = {a: _make(a, env_id, variant, learning_starts, seed) for a in algos}
+    models = {a: _make(a, env_id, variant, learning_starts, seed, fast) for a in algos}
     warmup, before = {}, {}
     for a, model in models.items():
         t0 = time.perf_counter()
@@ -127,13 +130,14 @@ def main() -> None:
         default="tuned",
         help="tuned: sb3_uduc.tune_malloc() first (as the sb3-uduc command-line tools do); default: glibc's own",
     )
+    p.add_argument("--sb3-update", action="store_true", help="both learners with SB3's own SAC.train()")
     p.add_argument("--out", default="benchmarks/results")
     args = p.parse_args()
     th.set_num_threads(args.threads)
     if args.malloc == "tuned":
         tune_malloc()
     rows, chunk_ratios = _run_interleaved(
-        args.env, args.variant, args.steps, args.learning_starts, args.seed, args.chunk
+        args.env, args.variant, args.steps, args.learning_starts, args.seed, args.chunk, not args.sb3_update
     )
     sac, swm = rows
     ratio = swm["train_phase_s"] / sac["train_phase_s"]
