@@ -12,37 +12,45 @@ from sb3_uduc import allocator
 GLIBC = allocator._glibc() is not None
 needs_glibc = pytest.mark.skipif(not GLIBC, reason="the C library is not glibc")
 
-# A child process that runs ensemble training steps and prints the minor page faults per step.
-_CHILD = """
-import resource, sys, torch
-from sb3_uduc import allocator
-from sb3_uduc.dynamics import EnsembleTrainer, ProbabilisticEnsemble
-if sys.argv[1] == "tuned":
-    assert allocator.tune_malloc()
-torch.set_num_threads(1)
-ens = ProbabilisticEnsemble(24, 6, 5, device="cpu")
-trainer = EnsembleTrainer(ens, loss="nll", seed=0)
-x, y, w = torch.randn(256, 30), torch.randn(256, 25), torch.ones(5, 256)
-for _ in range(5):
-    trainer._step(x, y, w)
-before = resource.getrusage(resource.RUSAGE_SELF).ru_minflt
-for _ in range(40):
-    trainer._step(x, y, w)
-print((resource.getrusage(resource.RUSAGE_SELF).ru_minflt - before) / 40)
-"""
+
+class _FakeLibc:
+    """Records ``mallopt`` calls (what :func:`allocator.tune_malloc` asks of glibc)."""
+
+    def __init__(self, result: int = 1) -> None:
+        self.calls: list[tuple[int, int]] = []
+        self.result = result
+
+    def mallopt(self, param: object, value: object) -> int:
+        self.calls.append((param.value, value.value))  # type: ignore[attr-defined]
+        return self.result
 
 
-def _faults_per_step(mode: str) -> float:
-    out = subprocess.run([sys.executable, "-c", _CHILD, mode], capture_output=True, text=True, check=True)
-    return float(out.stdout.strip().splitlines()[-1])
+def test_tune_malloc_sets_the_three_glibc_thresholds(monkeypatch: pytest.MonkeyPatch) -> None:
+    """The mallopt calls themselves (the page-fault effect is machine state: benchmarks/ensemble.py measures it)."""
+    fake = _FakeLibc()
+    monkeypatch.setattr(allocator, "_glibc", lambda: fake)
+    assert allocator.tune_malloc(trim_threshold=1 << 30, mmap_threshold=1 << 25, top_pad=1 << 26)
+    assert sorted(fake.calls) == sorted(
+        [
+            (allocator.M_TRIM_THRESHOLD, 1 << 30),
+            (allocator.M_MMAP_THRESHOLD, 1 << 25),
+            (allocator.M_TOP_PAD, 1 << 26),
+        ]
+    )
+    # A mallopt that refuses (returns 0) is reported as not applied.
+    monkeypatch.setattr(allocator, "_glibc", lambda: _FakeLibc(result=0))
+    assert allocator.tune_malloc() is False
+    # Not glibc: nothing is called, False.
+    monkeypatch.setattr(allocator, "_glibc", lambda: None)
+    assert allocator.tune_malloc() is False
 
 
 @needs_glibc
-def test_tuned_malloc_stops_page_faults_in_training_steps() -> None:
-    default, tuned = _faults_per_step("default"), _faults_per_step("tuned")
-    # Measured here: ~200 minor faults per step with glibc's defaults, ~1 once tuned.
-    assert default > 20, f"expected page faults with glibc's defaults, got {default:.1f} per step"
-    assert tuned < default / 10, f"tuned malloc: {tuned:.1f} faults per step vs {default:.1f} by default"
+def test_tune_malloc_runs_on_this_glibc_in_a_child_process() -> None:
+    """Real glibc: the settings are accepted (in a child, so this test process keeps its allocator)."""
+    code = "from sb3_uduc import allocator; print(allocator.tune_malloc(), allocator.applied_settings())"
+    out = subprocess.run([sys.executable, "-c", code], capture_output=True, text=True, check=True).stdout
+    assert out.startswith("True {'trim_threshold': 1073741824"), out
 
 
 @needs_glibc
