@@ -267,6 +267,7 @@ def report(out: Path, console: Console) -> None:
             "timings_s": [r["timings"] for r in group],
         }
     (out / "summary.json").write_text(json.dumps(summary, indent=2))
+    (out / "table.md").write_text(markdown_table(summary, runs))
     plot(summary, out / "sample_efficiency.png", f"{runs[0]['env']} ({runs[0]['variant']} config)")
     table = Table(title="evaluation return: median over seeds of the mean over episodes")
     table.add_column("env steps", justify="right")
@@ -281,6 +282,48 @@ def report(out: Path, console: Console) -> None:
         table.add_row(str(t), *cells)
     table.add_row("wall min", *(", ".join(f"{w:.0f}" for w in summary[n]["wall_min"]) for n in learners))
     console.print(table)
+
+
+def markdown_table(summary: dict[str, Any], runs: list[dict[str, Any]]) -> str:
+    """The BENCHMARKS.md table: median [25 %, 75 %] over seeds per evaluation, then wall time and its split.
+
+    :param summary: as written to ``summary.json``
+    :param runs: the finished runs
+    :return: Markdown text
+    """
+    learners = list(summary)
+    head = "| env steps | " + " | ".join(
+        f"{LABELS.get(n, n)} (n={len(summary[n]['seeds'])})" for n in learners
+    )
+    lines = [head + " |", "|" + " --- |" * (len(learners) + 1)]
+    steps = sorted({t for n in learners for t in summary[n]["timesteps"]})
+    for t in steps:
+        cells = []
+        for n in learners:
+            s = summary[n]
+            if t in s["timesteps"]:
+                i = s["timesteps"].index(t)
+                cells.append(f"{s['median'][i]:.0f} [{s['q25'][i]:.0f}, {s['q75'][i]:.0f}]")
+            else:
+                cells.append("")
+        lines.append(f"| {t} | " + " | ".join(cells) + " |")
+    walls = []
+    splits = []
+    for n in learners:
+        group = [r for r in runs if r["learner"] == n]
+        walls.append(", ".join(f"{r['wall_s'] / 60:.0f}" for r in sorted(group, key=lambda r: r["seed"])))
+        t = [r["timings"] for r in group if r["timings"]]
+        if t:
+            m = {k: float(np.median([x[k] for x in t])) / 60 for k in t[0]}
+            splits.append(
+                f"SAC {m.get('sac_train_s', 0):.0f} / model {m.get('model_train_s', 0):.1f} / "
+                f"rollouts {m.get('rollout_s', 0):.1f}"
+            )
+        else:
+            splits.append("")
+    lines.append("| wall min per seed | " + " | ".join(walls) + " |")
+    lines.append("| median split, min | " + " | ".join(splits) + " |")
+    return "\n".join(lines) + "\n"
 
 
 def plot(summary: dict[str, Any], path: Path, title: str) -> None:
