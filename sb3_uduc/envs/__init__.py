@@ -10,18 +10,22 @@ Registration mechanism (gymnasium 1.x has no entry-point plugins):
   :func:`ensure_registered`; :func:`make_env` (used by every project entry point: SACWithModel, the eval
   sweep, the CLIs) calls it before ``gymnasium.make``.
 * Keyword arguments work on every ID: ``gymnasium.make("UDUC/WalkerStand-v0", thigh_length=0.4)``.
+* Domain randomization (new parameters at every reset): ``make_env("UDUC/WalkerStand-v0",
+  randomize={"thigh_length": (0.15, 0.4)})`` returns a :class:`~sb3_uduc.envs.randomized.RandomizedEnv`
+  (see :mod:`sb3_uduc.envs.randomized`).
 
 Registering is cheap (no MuJoCo): dm_control is imported only when an env is built.
 """
 
 from __future__ import annotations
 
-from collections.abc import Callable
+from collections.abc import Callable, Mapping
 from typing import Any
 
 import gymnasium
 import numpy as np
 
+from sb3_uduc.envs.randomized import RandomizedEnv
 from sb3_uduc.envs.specs import (
     DEFAULT_RANGE_CONVENTION,
     GRID_SIZE,
@@ -55,6 +59,7 @@ __all__ = [
     "EnvSpecError",
     "OutOfTestRangeWarning",
     "ParamSpec",
+    "RandomizedEnv",
     "TaskSpec",
     "all_grid_ids",
     "canonical_value",
@@ -115,14 +120,20 @@ def register_envs() -> None:
         _register(env_id, spec, params)
 
 
-def make_env(env_id: str, **kwargs: Any) -> gymnasium.Env:
+def make_env(env_id: str, *, randomize: Mapping[str, Any] | None = None, **kwargs: Any) -> gymnasium.Env:
     """Build an env from any suite ID (registering it on demand) or any other gymnasium ID.
 
     :param env_id: a suite ID (``"UDUC/HumanoidWalk-head0.15-v0"``), task name/alias (``"walker_walk"``)
         or any registered gymnasium ID (``"Pendulum-v1"``, passed straight to ``gymnasium.make``)
+    :param randomize: domain randomization: parameter name -> ``(lo, hi)`` or ``(lo, hi, "log")``, redrawn
+        at every reset; returns a :class:`~sb3_uduc.envs.randomized.RandomizedEnv` around the suite ID
+        (``resolution=``/``cache=`` are its own keywords, the rest go to the base env). ``None``: no
+        randomization (the plain ``gymnasium.make`` path)
     :param kwargs: forwarded to ``gymnasium.make`` (e.g. ``render_mode="rgb_array"``, ``thigh_length=0.4``)
     :return: the env
     """
+    if randomize is not None:
+        return RandomizedEnv(env_id, randomize, **kwargs)
     if is_uduc_id(env_id):
         env_id = ensure_registered(env_id)
     return gymnasium.make(env_id, **kwargs)
