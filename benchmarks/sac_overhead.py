@@ -55,7 +55,7 @@ def _make(algo: str, env_id: str, variant: str, learning_starts: int, seed: int,
     kwargs["learning_starts"] = learning_starts
     policy = kwargs.pop("policy")
     if algo == "SAC":
-        keep = set(TimedSAC.valid_kwargs())
+        keep = set(FastSAC.valid_kwargs())
         kwargs = {k: v for k, v in kwargs.items() if k in keep}
         return TimedSAC(policy, env_id, seed=seed, device="cpu", fast_update=fast, **kwargs)
     return SACWithModel(policy, env_id, seed=seed, device="cpu", zoo_variant=None, fast_update=fast, **kwargs)
