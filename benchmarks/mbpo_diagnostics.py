@@ -30,26 +30,12 @@ os.environ.setdefault("MUJOCO_GL", "egl")
 import numpy as np
 import torch as th
 from rich.console import Console
-from stable_baselines3.common.callbacks import BaseCallback
+from sample_efficiency import ModelStatsCallback  # benchmarks/ is the script's folder
 
 from sb3_uduc import tune_malloc
 from sb3_uduc.envs import make_env
 from sb3_uduc.sac_with_model import SACWithModel
 from sb3_uduc.train import resolve_hyperparams
-
-
-class _Stats(BaseCallback):
-    def __init__(self) -> None:
-        super().__init__(verbose=0)
-        self.updates: list[dict[str, float]] = []
-        self._seen = 0
-
-    def _on_step(self) -> bool:
-        n = int(getattr(self.model, "_n_model_updates", 0))
-        if n > self._seen:
-            self._seen = n
-            self.updates.append(dict(getattr(self.model, "last_model_stats", {})))
-        return True
 
 
 def episodes(model: SACWithModel, env_id: str, n: int, seed: int) -> list[dict[str, np.ndarray]]:
@@ -211,7 +197,7 @@ def main() -> None:
     )
     policy = kwargs.pop("policy")
     model = SACWithModel(policy, make_env(args.env), seed=args.seed, device="cpu", zoo_variant=None, **kwargs)
-    stats = _Stats()
+    stats = ModelStatsCallback()
     t0 = time.perf_counter()
     model.learn(args.steps, callback=stats)
     wall = time.perf_counter() - t0

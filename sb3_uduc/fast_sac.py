@@ -76,7 +76,7 @@ from stable_baselines3.sac.policies import LOG_STD_MAX, LOG_STD_MIN, Actor, SACP
 from torch import nn
 from torch.nn import functional as F
 
-__all__ = ["FastSAC", "fast_sac_train", "supports_fast_update", "use_fused_adam"]
+__all__ = ["FastSAC", "fast_sac_train", "supports_fast_update", "use_fast_update", "use_fused_adam"]
 
 #: ``log(sqrt(2 * pi))``, the constant of the Gaussian log-density (as ``torch.distributions.Normal`` uses it).
 _LOG_SQRT_2PI = math.log(math.sqrt(2 * math.pi))
@@ -644,6 +644,26 @@ def _actor_backward(
         _backward(grad_latent, [a[:n] for a in latent_acts], latent, weight_grads=True, input_grad=False)
 
 
+def use_fast_update(algo: SAC) -> bool:
+    """Whether ``algo.train()`` should run :func:`fast_sac_train`: its ``fast_update`` flag is on and
+    :func:`supports_fast_update` agrees. The first refusal warns once (``RuntimeWarning``, naming the reason).
+
+    :param algo: a SAC (``FastSAC``, ``SACWithModel``, ...) with a ``fast_update`` attribute
+    :return: True to use the fast update, False for SB3's ``SAC.train()``
+    """
+    if not getattr(algo, "fast_update", False):
+        return False
+    ok, reason = supports_fast_update(algo)
+    if not ok and not getattr(algo, "_fast_update_warned", False):
+        warnings.warn(
+            f"{type(algo).__name__}: falling back to SB3's SAC.train(): {reason}",
+            RuntimeWarning,
+            stacklevel=3,
+        )
+        algo._fast_update_warned = True  # type: ignore[attr-defined]
+    return ok
+
+
 class FastSAC(SAC):
     """SB3's SAC whose ``train()`` is :func:`fast_sac_train`: the same updates, faster on small MLPs.
 
@@ -730,17 +750,10 @@ class FastSAC(SAC):
         :param gradient_steps: number of gradient steps
         :param batch_size: minibatch size of each step
         """
-        if self.fast_update:
-            ok, reason = supports_fast_update(self)
-            if ok:
-                _train(self, gradient_steps, batch_size)
-                return
-            if not getattr(self, "_fast_update_warned", False):
-                warnings.warn(
-                    f"FastSAC: falling back to SB3's SAC.train(): {reason}", RuntimeWarning, stacklevel=2
-                )
-                self._fast_update_warned = True
-        super().train(gradient_steps, batch_size)
+        if use_fast_update(self):
+            _train(self, gradient_steps, batch_size)
+        else:
+            super().train(gradient_steps, batch_size)
 
     @classmethod
     def valid_kwargs(cls) -> list[str]:

@@ -36,7 +36,7 @@ from stable_baselines3.common.vec_env import VecEnv
 
 from sb3_uduc.buffers import MixedReplaySampler, ModelReplayBuffer, sample_observations
 from sb3_uduc.callbacks import ModelRolloutCallback, rollout_length
-from sb3_uduc.fast_sac import fast_sac_train, supports_fast_update
+from sb3_uduc.fast_sac import fast_sac_train, use_fast_update
 from sb3_uduc.model_env import ModelEnv
 
 __all__ = ["MODEL_DEFAULTS", "SACWithModel", "UnknownOptionError"]
@@ -539,7 +539,7 @@ class SACWithModel(SAC):
         self.replay_buffer = MixedReplaySampler(real, self.synthetic_buffer, float(self.real_ratio))  # type: ignore[assignment]
         t0 = time.perf_counter()
         try:
-            if self._use_fast_update():
+            if use_fast_update(self):
                 fast_sac_train(self, gradient_steps, batch_size)
             else:
                 super().train(gradient_steps, batch_size)
@@ -549,19 +549,6 @@ class SACWithModel(SAC):
         self.logger.record("time/sac_train_s", self.timings["sac_train_s"])
         self.logger.record("time/model_train_s", self.timings["model_train_s"])
         self.logger.record("time/model_rollout_s", self.timings["rollout_s"])
-
-    def _use_fast_update(self) -> bool:
-        if not getattr(self, "fast_update", False):
-            return False
-        ok, reason = supports_fast_update(self)
-        if not ok and not getattr(self, "_fast_update_warned", False):
-            self._fast_update_warned = True
-            warnings.warn(
-                f"SACWithModel: fast_update does not apply ({reason}); using SB3's SAC.train()",
-                UserWarning,
-                stacklevel=3,
-            )
-        return ok
 
     def _update_learning_rate(self, optimizers: list[th.optim.Optimizer] | th.optim.Optimizer) -> None:
         super()._update_learning_rate(optimizers)
@@ -618,6 +605,7 @@ class SACWithModel(SAC):
             "synthetic_buffer",
             "model_env",
             "_obs_groups",
+            "_fast_update_warned",
         ]
 
     def _get_torch_save_params(self) -> tuple[list[str], list[str]]:

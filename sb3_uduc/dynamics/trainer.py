@@ -401,8 +401,8 @@ class EnsembleTrainer:
         ens = self.ensemble
         preds = []
         for start in range(0, x.shape[0], chunk):
-            mean, logvar = ens(x[start : start + chunk])
-            preds.append(ens.denormalize(mean.mean(dim=0), logvar[0])[0])
+            mean, _ = ens(x[start : start + chunk])
+            preds.append(torch.addcmul(ens.output_mean, mean.mean(dim=0), ens.output_std))
         pred = torch.cat(preds)
         truth = y_raw.clone()
         if ens.target == "next_obs":
