@@ -126,37 +126,43 @@ class ModelStatsCallback(BaseCallback):
         return True
 
 
-def build(name: str, args: argparse.Namespace, seed: int) -> Any:
+def build(name: str, args: argparse.Namespace, seed: int, overrides: dict[str, Any] | None = None) -> Any:
     """The learner ``name`` built from the zoo entry.
 
     :param name: one of :data:`LEARNERS`
     :param args: parsed arguments
     :param seed: training seed
+    :param overrides: hyperparameters that replace the entry's (``benchmarks/mbpo_settings.py``)
     :return: an SB3 algorithm
     """
     if name in ("sac", "sac-utd"):
         kwargs, _ = resolve_hyperparams(args.env, None, args.variant, "sac_with_model", {})
         keep = set(FastSAC.valid_kwargs())
         kwargs = {k: v for k, v in kwargs.items() if k in keep or k == "policy"}
+        kwargs.update(overrides or {})
         if name == "sac":
             kwargs["gradient_steps"] = 1
         policy = kwargs.pop("policy")
         return FastSAC(policy, make_env(args.env), seed=seed, device="cpu", **kwargs)
     kwargs, _ = resolve_hyperparams(args.env, None, args.variant, "sac_with_model", {"model_loss": name})
+    kwargs.update(overrides or {})
     policy = kwargs.pop("policy")
     return SACWithModel(policy, make_env(args.env), seed=seed, device="cpu", zoo_variant=None, **kwargs)
 
 
-def run_one(name: str, seed: int, args: argparse.Namespace, console: Console) -> dict[str, Any]:
+def run_one(
+    name: str, seed: int, args: argparse.Namespace, console: Console, overrides: dict[str, Any] | None = None
+) -> dict[str, Any]:
     """Train one learner with periodic seeded evaluation.
 
     :param name: one of :data:`LEARNERS`
     :param seed: training seed
     :param args: parsed arguments
     :param console: rich console for progress lines
+    :param overrides: hyperparameters that replace the entry's
     :return: the run's record (one JSON line)
     """
-    model = build(name, args, seed)
+    model = build(name, args, seed, overrides)
     eval_cb = SeededEvalCallback(args.env, args.eval_freq, args.eval_episodes)
     stats_cb = ModelStatsCallback()
     t0 = time.perf_counter()
