@@ -119,7 +119,16 @@ class ModelStatsCallback(BaseCallback):
         if n > self._seen:
             self._seen = n
             stats = dict(getattr(self.model, "last_model_stats", {}))
-            keep = ("num_timesteps", "holdout_r2", "train_steps", "epochs", "fit_time_s", "n_train")
+            keep = (
+                "num_timesteps",
+                "holdout_r2",
+                "train_steps",
+                "epochs",
+                "fit_time_s",
+                "n_train",
+                "rollout_out_of_range",
+                "nonfinite",
+            )
             self.updates.append(
                 {k: round(float(v), 5) for k, v in stats.items() if k in keep or k.startswith("holdout_r2_")}
             )

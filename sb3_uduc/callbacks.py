@@ -127,5 +127,10 @@ class ModelRolloutCallback(BaseCallback):
                 f"steps={fit.get('train_steps', 0):.0f} ({fit.get('fit_time_s', 0):.1f} s) "
                 f"rollout_length={roll.get('rollout_length', 0):.0f} "
                 f"synthetic={roll.get('synthetic_size', 0):.0f}"
+                + "".join(
+                    f" {key}={roll[key]:.0f}"
+                    for key in ("nonfinite", "rollout_out_of_range")
+                    if roll.get(key, 0) > 0
+                )
             )
         return True

@@ -59,7 +59,7 @@ from __future__ import annotations
 import inspect
 import math
 import warnings
-from typing import Any, NamedTuple
+from typing import Any, NamedTuple, TypeVar
 
 import numpy as np
 import torch as th
@@ -70,13 +70,18 @@ from stable_baselines3.common.distributions import SquashedDiagGaussianDistribut
 from stable_baselines3.common.noise import ActionNoise
 from stable_baselines3.common.policies import ContinuousCritic
 from stable_baselines3.common.torch_layers import FlattenExtractor
-from stable_baselines3.common.type_aliases import GymEnv, Schedule
+from stable_baselines3.common.type_aliases import GymEnv, MaybeCallback, Schedule
 from stable_baselines3.common.utils import polyak_update, update_learning_rate
 from stable_baselines3.sac.policies import LOG_STD_MAX, LOG_STD_MIN, Actor, SACPolicy
 from torch import nn
 from torch.nn import functional as F
 
+from sb3_uduc.cpu import resolve_threads, torch_threads
+from sb3_uduc.guards import RealTransitionCheck
+
 __all__ = ["FastSAC", "fast_sac_train", "supports_fast_update", "use_fast_update", "use_fused_adam"]
+
+SelfFastSAC = TypeVar("SelfFastSAC", bound="FastSAC")
 
 #: ``log(sqrt(2 * pi))``, the constant of the Gaussian log-density (as ``torch.distributions.Normal`` uses it).
 _LOG_SQRT_2PI = math.log(math.sqrt(2 * math.pi))
@@ -664,7 +669,7 @@ def use_fast_update(algo: SAC) -> bool:
     return ok
 
 
-class FastSAC(SAC):
+class FastSAC(RealTransitionCheck, SAC):
     """SB3's SAC whose ``train()`` is :func:`fast_sac_train`: the same updates, faster on small MLPs.
 
     Unsupported configurations (see :func:`supports_fast_update`) fall back to SB3's ``SAC.train()``, with a
@@ -675,6 +680,11 @@ class FastSAC(SAC):
     :param ent_coef_lr: learning rate of the entropy temperature (the paper's Table 4 "temperature learning
         rate"; :class:`~sb3_uduc.SACWithModel` has the same option); ``None``: SB3's behaviour
         (``learning_rate``)
+    :param n_threads: torch intra-op threads during :meth:`learn`, restored afterwards: ``"auto"`` (1 on a CPU
+        device, unchanged on a GPU), an int, or ``None`` (leave torch's setting); see :mod:`sb3_uduc.cpu`
+
+    Real transitions are checked for NaN/inf before they enter the replay buffer
+    (:class:`~sb3_uduc.guards.RealTransitionCheck`).
     """
 
     def __init__(
@@ -709,9 +719,12 @@ class FastSAC(SAC):
         _init_setup_model: bool = True,
         fast_update: bool = True,
         ent_coef_lr: float | None = None,
+        n_threads: int | str | None = "auto",
     ) -> None:
         self.fast_update = fast_update
         self.ent_coef_lr = ent_coef_lr
+        resolve_threads(n_threads, "cpu")  # validates
+        self.n_threads = n_threads
         self._fast_update_warned = False
         super().__init__(
             policy,
@@ -755,9 +768,38 @@ class FastSAC(SAC):
         else:
             super().train(gradient_steps, batch_size)
 
+    def learn(  # type: ignore[override]
+        self: SelfFastSAC,
+        total_timesteps: int,
+        callback: MaybeCallback = None,
+        log_interval: int = 4,
+        tb_log_name: str = "SAC",
+        reset_num_timesteps: bool = True,
+        progress_bar: bool = False,
+    ) -> SelfFastSAC:
+        """SB3's ``learn()``, with ``n_threads`` torch threads (default on a CPU: 1) and restored afterwards.
+
+        :param total_timesteps: env steps
+        :param callback: callback(s), SB3's meaning
+        :param log_interval: log every ``log_interval`` episodes
+        :param tb_log_name: tensorboard run name
+        :param reset_num_timesteps: reset the step counter
+        :param progress_bar: show a progress bar (tqdm + rich)
+        :return: self
+        """
+        with torch_threads(resolve_threads(getattr(self, "n_threads", "auto"), self.device)):
+            return super().learn(
+                total_timesteps=total_timesteps,
+                callback=callback,
+                log_interval=log_interval,
+                tb_log_name=tb_log_name,
+                reset_num_timesteps=reset_num_timesteps,
+                progress_bar=progress_bar,
+            )
+
     @classmethod
     def valid_kwargs(cls) -> list[str]:
-        """The constructor's keyword arguments (SAC's plus ``fast_update`` and ``ent_coef_lr``).
+        """The constructor's keyword arguments (SAC's plus ``fast_update``, ``ent_coef_lr``, ``n_threads``).
 
         :return: names
         """

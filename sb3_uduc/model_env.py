@@ -4,7 +4,9 @@
 (:meth:`~sb3_uduc.dynamics.ProbabilisticEnsemble.predict` computes only the chosen member of each row,
 rows grouped by member), picks a random member per row at every step (trajectory sampling, paper
 Section 2), predicts next observation and reward, and ends rows through a termination function and a
-horizon. Rows whose prediction is not finite (NaN/inf) are cut and counted, never returned.
+horizon. Rows whose prediction is not finite (NaN/inf) are cut and counted, never returned; so are rows
+whose prediction falls outside optional :class:`PredictionBounds` (the range of the real data with a margin),
+so that a finite but absurd prediction (a reward of 1e38) never reaches SAC's buffer.
 
 Actions: the ensemble is trained on SB3's replay buffer, whose actions are scaled to ``[-1, 1]``; so the
 tensor API (:meth:`ModelEnv.step_tensors`, :meth:`ModelEnv.rollout`) takes SCALED actions, while the
@@ -23,7 +25,7 @@ import torch as th
 from gymnasium import spaces
 from gymnasium.vector.utils import batch_space
 
-__all__ = ["ModelEnv", "RolloutBatch"]
+__all__ = ["ModelEnv", "PredictionBounds", "RolloutBatch"]
 
 #: ``fn(next_obs [N, obs_dim]) -> bool [N]`` (numpy or torch in, numpy or torch out).
 TerminationFn = Callable[[Any], Any]
@@ -31,6 +33,49 @@ TerminationFn = Callable[[Any], Any]
 RewardFn = Callable[[Any], Any]
 #: ``fn(obs tensor [N, obs_dim]) -> scaled action tensor [N, act_dim]`` in ``[-1, 1]``.
 PolicyFn = Callable[[th.Tensor], th.Tensor]
+
+
+@dataclass
+class PredictionBounds:
+    """Per-dimension bounds on predicted next observations and rewards; rows outside are cut.
+
+    :param obs_low: ``[obs_dim]`` lowest accepted next observation
+    :param obs_high: ``[obs_dim]`` highest accepted next observation
+    :param reward_low: lowest accepted reward
+    :param reward_high: highest accepted reward
+    """
+
+    obs_low: np.ndarray
+    obs_high: np.ndarray
+    reward_low: float
+    reward_high: float
+
+    @classmethod
+    def from_data(cls, observations: np.ndarray, rewards: np.ndarray, margin: float) -> PredictionBounds:
+        """The range of the data, widened on each side by ``margin`` times its width.
+
+        A dimension whose data is constant gets a width of ``1e-3 * (1 + |value|)``, so that tiny
+        deviations of a constant observation are not cut.
+
+        :param observations: ``[K, obs_dim]`` observed (next) observations
+        :param rewards: ``[K]`` observed rewards
+        :param margin: fraction of the width added below the minimum and above the maximum (>= 0)
+        :return: the bounds
+        """
+        if not margin >= 0.0:
+            raise ValueError(f"the bounds margin must be >= 0, got {margin!r}")
+        obs = np.asarray(observations, dtype=np.float64).reshape(len(observations), -1)
+        rew = np.asarray(rewards, dtype=np.float64).reshape(-1)
+        if len(obs) == 0 or len(rew) == 0:
+            raise ValueError("PredictionBounds.from_data needs at least one row of data")
+
+        def widen(lo: np.ndarray, hi: np.ndarray) -> tuple[np.ndarray, np.ndarray]:
+            width = np.maximum(hi - lo, 1e-3 * (1.0 + np.maximum(np.abs(lo), np.abs(hi))))
+            return lo - margin * width, hi + margin * width
+
+        o_lo, o_hi = widen(obs.min(axis=0), obs.max(axis=0))
+        r_lo, r_hi = widen(np.array([rew.min()]), np.array([rew.max()]))
+        return cls(o_lo.astype(np.float32), o_hi.astype(np.float32), float(r_lo[0]), float(r_hi[0]))
 
 
 @dataclass
@@ -46,6 +91,7 @@ class RolloutBatch:
     :param num_steps: steps actually taken (``<= horizon``; stops early once every row has ended)
     :param num_nonfinite: rows cut because their prediction was NaN/inf
     :param num_terminated: rows ended by the termination function
+    :param num_out_of_range: rows cut because their (finite) prediction was outside the bounds
     """
 
     obs: np.ndarray
@@ -57,6 +103,7 @@ class RolloutBatch:
     num_steps: int
     num_nonfinite: int
     num_terminated: int
+    num_out_of_range: int = 0
 
     def __len__(self) -> int:
         return len(self.obs)
@@ -80,7 +127,8 @@ class ModelEnv(gym.Env[np.ndarray, np.ndarray]):
     construction (e.g. observations of the real replay buffer).
 
     A row whose prediction is NaN/inf ends with ``truncated=True``, keeps its last finite observation, gets
-    reward 0 and is counted in :attr:`num_nonfinite` (and ``info["nonfinite"]``).
+    reward 0 and is counted in :attr:`num_nonfinite` (and ``info["nonfinite"]``); a row whose prediction is
+    outside ``bounds`` ends the same way and is counted in :attr:`num_out_of_range` (``info["out_of_range"]``).
 
     :param ensemble: the trained ensemble (``predict(obs, actions, member_idx, use_target, deterministic,
         generator) -> (next_obs, reward)``)
@@ -93,6 +141,8 @@ class ModelEnv(gym.Env[np.ndarray, np.ndarray]):
     :param start_states: pool of start states ``[K, obs_dim]`` for ``reset()`` without options
     :param use_target: predict with the target parameters (Algorithm 1 rolls out with ``theta_bar``)
     :param deterministic: use the predicted mean instead of sampling
+    :param bounds: cut predictions outside these bounds (``None``: only non-finite ones); see
+        :meth:`set_bounds`
     :param seed: seed of the torch generator (member choice and Gaussian noise) and of ``np_random``
     """
 
@@ -110,6 +160,7 @@ class ModelEnv(gym.Env[np.ndarray, np.ndarray]):
         start_states: np.ndarray | None = None,
         use_target: bool = True,
         deterministic: bool = False,
+        bounds: PredictionBounds | None = None,
         seed: int | None = None,
     ) -> None:
         super().__init__()
@@ -153,6 +204,11 @@ class ModelEnv(gym.Env[np.ndarray, np.ndarray]):
             self._np_random, self._np_random_seed = gym.utils.seeding.np_random(int(seed))
         #: total rows cut because of non-finite predictions (since construction)
         self.num_nonfinite = 0
+        #: total rows cut because their prediction was outside :attr:`bounds` (since construction)
+        self.num_out_of_range = 0
+        self.bounds: PredictionBounds | None = None
+        self._bound_tensors: tuple[th.Tensor, th.Tensor, float, float] | None = None
+        self.set_bounds(bounds)
         self._obs: np.ndarray | None = None
         self._done: np.ndarray | None = None
         self._term = np.zeros(0, dtype=bool)
@@ -196,6 +252,37 @@ class ModelEnv(gym.Env[np.ndarray, np.ndarray]):
             np.asarray(out) if not isinstance(out, th.Tensor) else out, device=next_obs.device
         ).bool()
 
+    def set_bounds(self, bounds: PredictionBounds | None) -> None:
+        """Cut predictions outside ``bounds`` from now on (``None``: cut only non-finite ones).
+
+        :param bounds: the bounds, e.g. :meth:`PredictionBounds.from_data` of the real replay buffer
+        """
+        if bounds is None:
+            self.bounds, self._bound_tensors = None, None
+            return
+        lo = np.asarray(bounds.obs_low, dtype=np.float32).reshape(-1)
+        hi = np.asarray(bounds.obs_high, dtype=np.float32).reshape(-1)
+        if lo.shape != (self.obs_dim,) or hi.shape != (self.obs_dim,):
+            raise ValueError(
+                f"bounds must have obs_dim={self.obs_dim} entries, got {lo.shape[0]} and {hi.shape[0]}"
+            )
+        if np.any(lo > hi) or bounds.reward_low > bounds.reward_high:
+            raise ValueError("bounds need low <= high in every dimension")
+        self.bounds = bounds
+        self._bound_tensors = (
+            th.as_tensor(lo, device=self.device),
+            th.as_tensor(hi, device=self.device),
+            float(bounds.reward_low),
+            float(bounds.reward_high),
+        )
+
+    def _in_bounds(self, next_obs: th.Tensor, reward: th.Tensor) -> th.Tensor | None:
+        if self._bound_tensors is None:
+            return None
+        lo, hi, r_lo, r_hi = self._bound_tensors
+        inside = ((next_obs >= lo) & (next_obs <= hi)).all(dim=-1)
+        return inside & (reward >= r_lo) & (reward <= r_hi)
+
     # ------------------------------------------------------------------ tensor API (the hot path)
     @th.no_grad()
     def step_tensors(
@@ -205,9 +292,17 @@ class ModelEnv(gym.Env[np.ndarray, np.ndarray]):
 
         :param obs: ``[N, obs_dim]`` observations (on :attr:`device`)
         :param actions: ``[N, act_dim]`` SCALED actions in ``[-1, 1]``
-        :return: ``(next_obs [N, obs_dim], reward [N], terminated [N] bool, finite [N] bool)``; rows with
-            ``finite=False`` must be discarded (their ``terminated`` is False)
+        :return: ``(next_obs [N, obs_dim], reward [N], terminated [N] bool, keep [N] bool)``; rows with
+            ``keep=False`` (a non-finite prediction, or one outside :attr:`bounds`) must be discarded (their
+            ``terminated`` is False)
         """
+        next_obs, reward, terminated, finite, inside = self._step(obs, actions)
+        return next_obs, reward, terminated, finite if inside is None else finite & inside
+
+    def _step(
+        self, obs: th.Tensor, actions: th.Tensor
+    ) -> tuple[th.Tensor, th.Tensor, th.Tensor, th.Tensor, th.Tensor | None]:
+        """:meth:`step_tensors` with ``finite`` and ``inside`` (``None`` without bounds) apart."""
         next_obs, reward = self.ensemble.predict(  # type: ignore[operator]
             obs,
             actions,
@@ -221,8 +316,10 @@ class ModelEnv(gym.Env[np.ndarray, np.ndarray]):
                 self.reward_fn(next_obs), device=next_obs.device, dtype=next_obs.dtype
             ).reshape(-1)
         finite = th.isfinite(next_obs).all(dim=-1) & th.isfinite(reward)
-        terminated = self._terminated(next_obs) & finite
-        return next_obs, reward, terminated, finite
+        inside = self._in_bounds(next_obs, reward)
+        keep = finite if inside is None else finite & inside
+        terminated = self._terminated(next_obs) & keep
+        return next_obs, reward, terminated, finite, inside
 
     @th.no_grad()
     def rollout(
@@ -232,8 +329,8 @@ class ModelEnv(gym.Env[np.ndarray, np.ndarray]):
 
         Each step is one policy forward pass and one ensemble forward pass for all rows still alive. A row
         stops when the termination function fires (that transition is kept with ``done=1``) or when its
-        prediction is non-finite (that transition is dropped and counted). Horizon ends are not terminal
-        (``done=0``).
+        prediction is non-finite or outside :attr:`bounds` (that transition is dropped and counted). Horizon
+        ends are not terminal (``done=0``).
 
         :param policy_fn: ``fn(obs [N, obs_dim] tensor) -> scaled actions [N, act_dim] tensor``
         :param start_states: ``[N, obs_dim]`` start observations (e.g. sampled from the real replay buffer)
@@ -247,25 +344,26 @@ class ModelEnv(gym.Env[np.ndarray, np.ndarray]):
             raise ValueError(f"start states must have shape [N, {self.obs_dim}], got {tuple(obs.shape)}")
         num_starts = int(obs.shape[0])
         parts: list[tuple[th.Tensor, ...]] = []
-        n_nonfinite = n_term = steps = 0
+        n_nonfinite = n_out = n_term = steps = 0
         for _ in range(int(horizon)):
             if obs.shape[0] == 0:
                 break
             actions = policy_fn(obs).to(dtype=th.float32)
-            next_obs, reward, terminated, finite = self.step_tensors(obs, actions)
+            next_obs, reward, terminated, finite, inside = self._step(obs, actions)
+            keep = finite if inside is None else finite & inside
             steps += 1
-            if bool(finite.all()):
+            if bool(keep.all()):
                 parts.append((obs, actions, next_obs, reward, terminated))
                 alive = ~terminated
             else:
                 n_nonfinite += int((~finite).sum())
-                parts.append(
-                    (obs[finite], actions[finite], next_obs[finite], reward[finite], terminated[finite])
-                )
-                alive = finite & ~terminated
+                n_out += int((finite & ~keep).sum())
+                parts.append((obs[keep], actions[keep], next_obs[keep], reward[keep], terminated[keep]))
+                alive = keep & ~terminated
             n_term += int(terminated.sum())
             obs = next_obs[alive]
         self.num_nonfinite += n_nonfinite
+        self.num_out_of_range += n_out
         if parts:
             cat = [th.cat(list(xs), dim=0).cpu().numpy() for xs in zip(*parts, strict=True)]
         else:
@@ -281,6 +379,7 @@ class ModelEnv(gym.Env[np.ndarray, np.ndarray]):
             num_steps=steps,
             num_nonfinite=n_nonfinite,
             num_terminated=n_term,
+            num_out_of_range=n_out,
         )
 
     # ------------------------------------------------------------------ gymnasium API
@@ -328,7 +427,7 @@ class ModelEnv(gym.Env[np.ndarray, np.ndarray]):
 
         :param action: ``[N, act_dim]`` (or ``[act_dim]`` for the single view) in the env's units
         :return: ``(obs, reward, terminated, truncated, info)``; ``info["nonfinite"]`` flags rows cut this
-            step because of a NaN/inf prediction
+            step because of a NaN/inf prediction, ``info["out_of_range"]`` those cut by :attr:`bounds`
         """
         if self._obs is None or self._done is None:
             raise RuntimeError("call reset() before step()")
@@ -337,27 +436,33 @@ class ModelEnv(gym.Env[np.ndarray, np.ndarray]):
         rewards = np.zeros(n, dtype=np.float32)
         terminated = np.zeros(n, dtype=bool)
         nonfinite = np.zeros(n, dtype=bool)
+        outside = np.zeros(n, dtype=bool)
         alive = ~self._done
         if alive.any():
             obs_t = th.as_tensor(self._obs[alive], dtype=th.float32, device=self.device)
             act_t = th.as_tensor(self.scale_action(act[alive]), device=self.device)
-            next_obs, reward, term, finite = self.step_tensors(obs_t, act_t)
+            next_obs, reward, term, finite, inside = self._step(obs_t, act_t)
             finite_np = finite.cpu().numpy()
+            keep_np = finite_np if inside is None else finite_np & inside.cpu().numpy()
+            keep = th.as_tensor(keep_np, device=next_obs.device)
             idx = np.flatnonzero(alive)
-            ok = idx[finite_np]
-            self._obs[ok] = next_obs[finite].cpu().numpy()
-            rewards[ok] = reward[finite].cpu().numpy()
+            ok = idx[keep_np]
+            self._obs[ok] = next_obs[keep].cpu().numpy()
+            rewards[ok] = reward[keep].cpu().numpy()
             terminated[idx] = term.cpu().numpy()
             nonfinite[idx[~finite_np]] = True
+            outside[idx[finite_np & ~keep_np]] = True
             self.num_nonfinite += int((~finite_np).sum())
+            self.num_out_of_range += int((finite_np & ~keep_np).sum())
         self._t += 1
-        truncated = nonfinite.copy()
+        truncated = nonfinite | outside
         if self.horizon is not None and self._t >= self.horizon:
             truncated |= alive & ~terminated
         self._term |= terminated
         self._trunc |= truncated
         self._done = self._term | self._trunc
         if self.num_rollouts is None:
-            info = {"nonfinite": bool(nonfinite[0])}
+            info = {"nonfinite": bool(nonfinite[0]), "out_of_range": bool(outside[0])}
             return self._out(self._obs), float(rewards[0]), bool(self._term[0]), bool(self._trunc[0]), info
-        return self._out(self._obs), rewards, self._term.copy(), self._trunc.copy(), {"nonfinite": nonfinite}
+        info_n = {"nonfinite": nonfinite, "out_of_range": outside}
+        return self._out(self._obs), rewards, self._term.copy(), self._trunc.copy(), info_n

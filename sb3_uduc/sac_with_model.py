@@ -26,18 +26,22 @@ from collections.abc import Callable, Iterable, Mapping, Sequence
 from typing import Any, ClassVar, TypeVar
 
 import gymnasium as gym
+import numpy as np
 import torch as th
 from gymnasium import spaces
 from stable_baselines3 import SAC
 from stable_baselines3.common.callbacks import BaseCallback, CallbackList, ConvertCallback
+from stable_baselines3.common.save_util import load_from_pkl, save_to_pkl
 from stable_baselines3.common.type_aliases import GymEnv, MaybeCallback
 from stable_baselines3.common.utils import update_learning_rate
 from stable_baselines3.common.vec_env import VecEnv
 
 from sb3_uduc.buffers import MixedReplaySampler, ModelReplayBuffer, sample_observations
 from sb3_uduc.callbacks import ModelRolloutCallback, rollout_length
+from sb3_uduc.cpu import resolve_threads, slow_run_warning, torch_threads
 from sb3_uduc.fast_sac import fast_sac_train, use_fast_update
-from sb3_uduc.model_env import ModelEnv
+from sb3_uduc.guards import RealTransitionCheck, check_ensemble_finite
+from sb3_uduc.model_env import ModelEnv, PredictionBounds
 
 __all__ = ["MODEL_DEFAULTS", "SACWithModel", "UnknownOptionError"]
 
@@ -70,11 +74,13 @@ MODEL_DEFAULTS: dict[str, Any] = {
     "self_regularization": True,
     "rollout_use_target": True,
     "rollout_deterministic": False,
+    "rollout_bound_margin": 1.0,
     "termination_fn": "auto",
     "model_kwargs": None,
     "trainer_kwargs": None,
     "ent_coef_lr": None,
     "fast_update": True,
+    "n_threads": "auto",
     "n_timesteps": None,
 }
 
@@ -113,11 +119,61 @@ def _make_env(env_id: str) -> gym.Env:
     return make_env(env_id)
 
 
+def _check_saved_zip(path: str | pathlib.Path | io.BufferedIOBase) -> None:
+    """One clear error for a missing file or a zip that SACWithModel did not write (no ``ensemble.pth``)."""
+    import zipfile
+
+    if isinstance(path, (str, pathlib.Path)):
+        given = pathlib.Path(path)
+        found = given if given.is_file() else given.with_name(given.name + ".zip")
+        if not found.is_file():
+            raise FileNotFoundError(f"no saved model at {str(path)!r} (nor {found.name!r})")
+        source: Any = found
+    else:
+        source = path
+    try:
+        position = source.tell() if not isinstance(source, pathlib.Path) else None
+        with zipfile.ZipFile(source) as archive:
+            names = set(archive.namelist())
+        if position is not None:
+            source.seek(position)
+    except zipfile.BadZipFile as exc:
+        raise ValueError(f"{path!r} is not a saved model (not a zip file: {exc})") from None
+    if "ensemble.pth" not in names:
+        raise ValueError(
+            f"{path!r} holds no dynamics ensemble (no ensemble.pth): it was saved by a model-free algorithm "
+            "such as SB3's SAC or sb3_uduc.FastSAC. Load it with that class (SAC.load / FastSAC.load); "
+            "SACWithModel.load needs a zip written by SACWithModel.save"
+        )
+
+
+def _progress_bar_available() -> bool:
+    try:
+        import rich  # noqa: F401
+        import tqdm  # noqa: F401
+    except ImportError:
+        return False
+    return True
+
+
 #: Rows per policy forward pass during model rollouts (see ``SACWithModel._policy_fn``).
 _POLICY_CHUNK_ROWS = 16384
 
 
-class SACWithModel(SAC):
+def synthetic_buffer_path(replay_buffer_path: str | pathlib.Path) -> pathlib.Path:
+    """Where :meth:`SACWithModel.save_replay_buffer` puts the synthetic buffer beside the real one.
+
+    :param replay_buffer_path: path given for the real buffer (``.pkl`` is added when it has no suffix, as
+        SB3 does)
+    :return: ``<stem>_synthetic.pkl`` in the same folder (``rb.pkl`` -> ``rb_synthetic.pkl``)
+    """
+    path = pathlib.Path(replay_buffer_path)
+    if path.suffix == "":
+        path = path.with_suffix(".pkl")
+    return path.with_name(f"{path.stem}_synthetic.pkl")
+
+
+class SACWithModel(RealTransitionCheck, SAC):
     """Soft Actor-Critic trained on model rollouts of a probabilistic ensemble (MBPO; UDUC paper Alg. 1 / 3).
 
     Construction: ``SACWithModel(env)`` (policy ``"MlpPolicy"``) or ``SACWithModel(policy, env, **kwargs)``.
@@ -157,6 +213,11 @@ class SACWithModel(SAC):
     :param self_regularization: include each member's own target sample in its UDUC contrast set
     :param rollout_use_target: roll out with the target parameters ``theta_bar`` (Algorithm 1, line 10)
     :param rollout_deterministic: roll out with the predicted mean instead of sampling
+    :param rollout_bound_margin: cut model predictions (next observation or reward) outside the range of
+        the real data seen so far, widened by this fraction of its width on each side (1.0: the range
+        extended by its own width up and down; see :class:`~sb3_uduc.model_env.PredictionBounds`). The rows
+        cut are logged as ``model/rollout_out_of_range``. It is a guard against absurd predictions (a reward
+        of 1e38 would make the critic loss inf), not a regularizer. ``None``: only non-finite rows are cut
     :param termination_fn: ``"auto"`` (the task's, from :func:`sb3_uduc.envs.termination_fn`; walker and
         humanoid never terminate), ``None`` (never) or ``fn(next_obs) -> bool[N]``
     :param model_kwargs: extra keyword arguments of :class:`~sb3_uduc.dynamics.ProbabilisticEnsemble`
@@ -167,6 +228,8 @@ class SACWithModel(SAC):
     :param fast_update: run SAC's gradient steps with :func:`sb3_uduc.fast_sac.fast_sac_train` (the same update
         as SB3's ``SAC.train()``, with hand-written gradients; several times fewer ops per step), falling back to
         SB3's own ``train()`` with a warning where it does not apply (e.g. ``use_sde``); ``False``: always SB3's
+    :param n_threads: torch intra-op threads during :meth:`learn`, restored afterwards: ``"auto"`` (default: 1 on
+        a CPU device, unchanged on a GPU), an int, or ``None`` (leave torch's setting); see :mod:`sb3_uduc.cpu`
     :param n_timesteps: default ``total_timesteps`` of :meth:`learn` (set from the zoo config)
     :param zoo_variant: ``"auto"`` (default; see above), ``None`` (never use zoo defaults), or an entry
         variant (``"paper"``, ``"cpu"``) whose values become the defaults
@@ -201,11 +264,13 @@ class SACWithModel(SAC):
     self_regularization: bool
     rollout_use_target: bool
     rollout_deterministic: bool
+    rollout_bound_margin: float | None
     termination_fn: str | Callable[[Any], Any] | None
     model_kwargs: Mapping[str, Any] | None
     trainer_kwargs: Mapping[str, Any] | None
     ent_coef_lr: float | None
     fast_update: bool
+    n_threads: int | str | None
     n_timesteps: int | None
     synthetic_buffer: ModelReplayBuffer | None
     model_env: ModelEnv | None
@@ -227,6 +292,12 @@ class SACWithModel(SAC):
         zoo_policy = zoo.pop("policy", None)
         if zoo_policy is not None and policy == "MlpPolicy":
             policy = zoo_policy
+        #: the zoo entry that supplied the defaults (``None``: none); ``learn()`` then shows a progress bar
+        self.zoo_entry: str | None = None
+        if zoo:
+            from sb3_uduc.config import config_key
+
+            self.zoo_entry = config_key(env_id or "", None if zoo_variant == "auto" else zoo_variant)
         params: dict[str, Any] = {**MODEL_DEFAULTS, **zoo, **kwargs}
         model_params = {k: params.pop(k) for k in MODEL_DEFAULTS}
 
@@ -323,6 +394,9 @@ class SACWithModel(SAC):
             raise ValueError(
                 f"reg_coef mapping has no entry for model_loss={self.model_loss!r}; it has: {', '.join(self.reg_coef)}"
             )
+        if self.rollout_bound_margin is not None and not float(self.rollout_bound_margin) >= 0:
+            raise ValueError(f"rollout_bound_margin must be None or >= 0, got {self.rollout_bound_margin!r}")
+        resolve_threads(self.n_threads, "cpu")  # validates
         if not (self.termination_fn in ("auto", None) or callable(self.termination_fn)):
             raise ValueError(
                 f"termination_fn must be 'auto', None or a callable, got {self.termination_fn!r}"
@@ -437,6 +511,7 @@ class SACWithModel(SAC):
         :return: the trainer's statistics (``holdout_mse``, ``train_loss``, ``disagreement``, ...)
         """
         assert self.replay_buffer is not None and self.trainer is not None
+        check_ensemble_finite(self.ensemble, f"model fit at env step {self.num_timesteps}")
         t0 = time.perf_counter()
         stats = self.trainer.fit_buffer(self.replay_buffer)
         elapsed = time.perf_counter() - t0
@@ -496,15 +571,19 @@ class SACWithModel(SAC):
         ``rollouts_per_step * model_train_freq`` start states are sampled from the real buffer; the rollout
         length follows ``rollout_schedule``; the model buffer is resized to the ``retain_epochs`` rule first.
 
+        Predictions outside the real data's range (``rollout_bound_margin``) are cut like non-finite ones.
+
         :return: ``rollout_length``, ``rollout_mean_length``, ``num_starts``, ``num_added``, ``nonfinite``,
-            ``terminated``, ``synthetic_size``, ``rollout_time_s``
+            ``rollout_out_of_range``, ``terminated``, ``synthetic_size``, ``rollout_time_s``
         """
         assert (
             self.replay_buffer is not None
             and self.synthetic_buffer is not None
             and self.model_env is not None
         )
+        check_ensemble_finite(self.ensemble, f"model rollout at env step {self.num_timesteps}")
         t0 = time.perf_counter()
+        self.model_env.set_bounds(self._prediction_bounds())
         length = self._current_rollout_length()
         self.synthetic_buffer.resize(self._synthetic_capacity(length))
         num_starts = int(self.rollouts_per_step) * int(self.model_train_freq)
@@ -520,12 +599,29 @@ class SACWithModel(SAC):
             "num_starts": float(num_starts),
             "num_added": float(len(batch)),
             "nonfinite": float(batch.num_nonfinite),
+            "rollout_out_of_range": float(batch.num_out_of_range),
             "terminated": float(batch.num_terminated),
             "synthetic_size": float(self.synthetic_buffer.size()),
             "rollout_time_s": elapsed,
         }
+        self.last_model_stats = {**getattr(self, "last_model_stats", {}), **stats}
         self._record(stats)
         return stats
+
+    def _prediction_bounds(self) -> PredictionBounds | None:
+        """Bounds of the real buffer's observations, next observations and rewards (``rollout_bound_margin``)."""
+        real = self.replay_buffer
+        if self.rollout_bound_margin is None or real is None or real.size() == 0:
+            return None
+        n = real.buffer_size if real.full else real.pos
+        obs_dim = self.observation_space.shape[0]  # type: ignore[index]
+        parts = [real.observations[:n].reshape(-1, obs_dim)]
+        if real.next_observations is not None:  # None with optimize_memory_usage
+            parts.append(real.next_observations[:n].reshape(-1, obs_dim))
+        observations = np.concatenate(parts)
+        return PredictionBounds.from_data(
+            observations, real.rewards[:n].reshape(-1), float(self.rollout_bound_margin)
+        )
 
     # ------------------------------------------------------------------ SAC hooks
     def train(self, gradient_steps: int, batch_size: int = 64) -> None:
@@ -562,16 +658,21 @@ class SACWithModel(SAC):
         log_interval: int = 4,
         tb_log_name: str = "SACWithModel",
         reset_num_timesteps: bool = True,
-        progress_bar: bool = False,
+        progress_bar: bool | None = None,
     ) -> SelfSACWithModel:
         """Train: SB3's loop plus the :class:`~sb3_uduc.callbacks.ModelRolloutCallback`.
+
+        On a CPU device it runs with ``n_threads`` torch threads (default 1) and, before the first env step,
+        warns once when the run's SAC updates are estimated (from a quick measurement) to take more than an
+        hour (:func:`sb3_uduc.cpu.slow_run_warning`), naming the CPU-sized zoo entry.
 
         :param total_timesteps: env steps (``None``: ``n_timesteps`` from the zoo config)
         :param callback: callback(s) of the user (a callback, a list, a function or ``None``)
         :param log_interval: log every ``log_interval`` episodes
         :param tb_log_name: tensorboard run name
         :param reset_num_timesteps: reset the step counter (SB3's meaning)
-        :param progress_bar: show a progress bar (tqdm + rich)
+        :param progress_bar: show SB3's progress bar (tqdm + rich); ``None`` (default): shown for a model
+            configured from a zoo entry (:attr:`zoo_entry`), not otherwise
         :return: self
         """
         if total_timesteps is None:
@@ -587,14 +688,93 @@ class SACWithModel(SAC):
             callbacks.append(callback)
         elif callback is not None:
             callbacks.append(ConvertCallback(callback))
-        return super().learn(
-            total_timesteps=int(total_timesteps),
-            callback=CallbackList(callbacks),
-            log_interval=log_interval,
-            tb_log_name=tb_log_name,
-            reset_num_timesteps=reset_num_timesteps,
-            progress_bar=progress_bar,
-        )
+        if progress_bar is None:
+            progress_bar = self.zoo_entry is not None and _progress_bar_available()
+        with torch_threads(resolve_threads(self.n_threads, self.device)):
+            slow_run_warning(self, int(total_timesteps), self._cpu_entry_call())
+            return super().learn(
+                total_timesteps=int(total_timesteps),
+                callback=CallbackList(callbacks),
+                log_interval=log_interval,
+                tb_log_name=tb_log_name,
+                reset_num_timesteps=reset_num_timesteps,
+                progress_bar=progress_bar,
+            )
+
+    def _cpu_entry_call(self) -> str | None:
+        """``SACWithModel("<id>", zoo_variant="cpu")`` when the bundled zoo file has a CPU entry for the env."""
+        if self.env_id is None or (self.zoo_entry or "").endswith("@cpu"):
+            return None
+        from sb3_uduc.config import ZooEntryNotFoundError, raw_zoo_entry
+
+        try:
+            raw_zoo_entry(self.env_id, variant="cpu")
+        except (ZooEntryNotFoundError, FileNotFoundError, ValueError):
+            return None
+        return f'SACWithModel("{self.env_id}", zoo_variant="cpu") (or --variant cpu on the command line)'
+
+    # ------------------------------------------------------------------ synthetic buffer
+    def save_synthetic_buffer(self, path: str | pathlib.Path | io.BufferedIOBase) -> None:
+        """Save the synthetic (model) buffer as a pickle, like SB3's ``save_replay_buffer`` does the real one.
+
+        :param path: file path (``.pkl`` added when it has no suffix) or file-like object
+        """
+        assert self.synthetic_buffer is not None, "the model has no synthetic buffer"
+        save_to_pkl(path, self.synthetic_buffer, self.verbose)
+
+    def load_synthetic_buffer(self, path: str | pathlib.Path | io.BufferedIOBase) -> None:
+        """Load a synthetic buffer saved with :meth:`save_synthetic_buffer` (or beside a replay buffer).
+
+        :param path: file path or file-like object
+        :raises TypeError: when the file does not hold a :class:`~sb3_uduc.buffers.ModelReplayBuffer`
+        """
+        buffer = load_from_pkl(path, self.verbose)
+        if not isinstance(buffer, ModelReplayBuffer):
+            raise TypeError(
+                f"{path} does not hold a synthetic buffer (ModelReplayBuffer) but a {type(buffer).__name__}; "
+                "a real replay buffer is loaded with load_replay_buffer()"
+            )
+        buffer.device = self.device
+        self.synthetic_buffer = buffer
+
+    def save_replay_buffer(
+        self, path: str | pathlib.Path | io.BufferedIOBase, synthetic: bool = True
+    ) -> None:
+        """Save the REAL replay buffer (exactly SB3's file) and, beside it, the synthetic buffer.
+
+        With a path, the synthetic buffer goes to :func:`synthetic_buffer_path` (``rb.pkl`` ->
+        ``rb_synthetic.pkl``), so SB3's ``CheckpointCallback(save_replay_buffer=True)`` carries both and a
+        resumed run trains on the same mixed batches instead of 100 % real data until the next model update.
+
+        :param path: file path or file-like object (a file-like object gets the real buffer only; use
+            :meth:`save_synthetic_buffer` for the other)
+        :param synthetic: also save the synthetic buffer (when there is one)
+        """
+        super().save_replay_buffer(path)
+        if synthetic and self.synthetic_buffer is not None and isinstance(path, (str, pathlib.Path)):
+            self.save_synthetic_buffer(synthetic_buffer_path(path))
+
+    def load_replay_buffer(
+        self,
+        path: str | pathlib.Path | io.BufferedIOBase,
+        truncate_last_traj: bool = True,
+        synthetic: bool = True,
+    ) -> None:
+        """Load the real replay buffer (SB3's method) and, when a file sits beside it, the synthetic buffer.
+
+        :param path: file path or file-like object of the real buffer
+        :param truncate_last_traj: SB3's meaning (only for ``HerReplayBuffer``)
+        :param synthetic: also load :func:`synthetic_buffer_path` when that file exists
+        """
+        if isinstance(path, (str, pathlib.Path)):
+            given = pathlib.Path(path)
+            if not given.exists() and not given.with_suffix(".pkl").exists():
+                raise FileNotFoundError(f"replay buffer file not found: {path}")
+        super().load_replay_buffer(path, truncate_last_traj=truncate_last_traj)
+        if synthetic and isinstance(path, (str, pathlib.Path)):
+            sibling = synthetic_buffer_path(path)
+            if sibling.exists():
+                self.load_synthetic_buffer(sibling)
 
     # ------------------------------------------------------------------ save / load
     def _excluded_save_params(self) -> list[str]:
@@ -606,6 +786,7 @@ class SACWithModel(SAC):
             "model_env",
             "_obs_groups",
             "_fast_update_warned",
+            "_slow_run_warned",
         ]
 
     def _get_torch_save_params(self) -> tuple[list[str], list[str]]:
@@ -660,6 +841,7 @@ class SACWithModel(SAC):
         :param kwargs: attributes to change on the loaded model
         :return: the model
         """
+        _check_saved_zip(path)
         env_id = _env_id_of(env) if env is not None else None
         if isinstance(env, str):
             env = _make_env(env)
