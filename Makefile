@@ -2,7 +2,12 @@
 VENV ?= .venv
 PY := $(VENV)/bin/python
 PIP := $(PY) -m pip
+# Headless MuJoCo rendering for every target (tests, eval, benchmarks); set MUJOCO_GL=glfw for a window.
 export MUJOCO_GL ?= egl
+# Optional package index for the torch wheel of `make install`, e.g. the CPU-only build:
+#   make install TORCH_INDEX_URL=https://download.pytorch.org/whl/cpu
+# Empty (the default): torch comes from pip's configured indexes like every other package.
+TORCH_INDEX_URL ?=
 
 .PHONY: install test test-slow lint format type eval bench cartpole clean
 
@@ -17,11 +22,18 @@ OUT ?=
 BACKEND ?=
 ARGS ?=
 
+# `make install` installs torch first, on its own, so that the package install after it finds torch satisfied
+# and pulls no other build. WHICH build that is depends on pip's indexes: on the project's development and CI
+# machines pip is configured with a local wheel folder that holds the CPU build; on a normal Linux machine a
+# plain `pip install torch==2.13.0` takes PyPI's default Linux build, the large CUDA one (several GB with its
+# nvidia-* wheels; macOS and Windows get CPU builds from PyPI). For the CPU build on Linux:
+#   make install TORCH_INDEX_URL=https://download.pytorch.org/whl/cpu
+# or export PIP_EXTRA_INDEX_URL=https://download.pytorch.org/whl/cpu before it (pip then prefers 2.13.0+cpu;
+# not PIP_INDEX_URL for the whole target: that index lacks this package's other dependencies).
 install:
 	python3 -m venv $(VENV)
 	$(PIP) install --upgrade pip
-	# The CPU wheel of torch lies on disk; install it first so nothing pulls a CUDA build.
-	$(PIP) install torch==2.13.0
+	$(PIP) install torch==2.13.0 $(if $(TORCH_INDEX_URL),--index-url $(TORCH_INDEX_URL))
 	$(PIP) install -e ".[dev]"
 
 test:

@@ -33,7 +33,9 @@ def timed_learn(n_threads: int, steps: int, seed: int) -> float:
     :param seed: training seed
     :return: seconds
     """
-    model = SACWithModel("UDUC/WalkerStand-v0", zoo_variant="cpu", seed=seed, device="cpu", n_threads=n_threads)
+    model = SACWithModel(
+        "UDUC/WalkerStand-v0", zoo_variant="cpu", seed=seed, device="cpu", n_threads=n_threads
+    )
     t0 = time.perf_counter()
     model.learn(steps, progress_bar=False)
     return time.perf_counter() - t0
@@ -54,7 +56,9 @@ def main() -> None:
         times = {n: timed_learn(n, args.steps, seed=r) for n in order}
         ratio = times[default] / times[1]
         rows.append({"round": r, "one_thread_s": round(times[1], 2), "default_s": round(times[default], 2)})
-        print(f"round {r}: 1 thread {times[1]:.1f} s, {default} threads {times[default]:.1f} s, ratio {ratio:.2f}")
+        print(
+            f"round {r}: 1 thread {times[1]:.1f} s, {default} threads {times[default]:.1f} s, ratio {ratio:.2f}"
+        )
     ratios = [row["default_s"] / row["one_thread_s"] for row in rows]
     result = {
         "steps": args.steps,

@@ -9,7 +9,7 @@ No suffix is the paper's settings (variant ``"paper"``). Perturbed suite IDs use
 
 >>> cfg = load_zoo_config("UDUC/WalkerStand-v0", variant="cpu")
 >>> cfg["n_timesteps"], cfg["policy_kwargs"]
-(15000, {'net_arch': [256, 256]})
+(20000, {'net_arch': [256, 256]})
 """
 
 from __future__ import annotations
@@ -22,13 +22,17 @@ from typing import Any
 
 import yaml
 
+from sb3_uduc.hyperparams import HyperparameterError, validate_hyperparams
+
 __all__ = [
     "DEFAULT_CONF",
     "PAPER_VARIANT",
     "VARIANT_SEP",
     "ZooConfigError",
     "ZooEntryNotFoundError",
+    "ZooHyperparameterError",
     "config_key",
+    "describe_unknown",
     "list_zoo_entries",
     "load_zoo_config",
     "parse_policy_kwargs",
@@ -210,26 +214,26 @@ def describe_unknown(unknown: list[str], valid: list[str] | tuple[str, ...]) -> 
     return ", ".join(hints)
 
 
+class ZooHyperparameterError(ZooConfigError, HyperparameterError):
+    """A zoo entry with an invalid value: both a :class:`ZooConfigError` and a
+    :class:`~sb3_uduc.hyperparams.HyperparameterError` (the message names the key, the value, what is expected
+    and the entry)."""
+
+
 def _convert(entry: dict[str, Any], where: str) -> dict[str, Any]:
+    """Check an entry's keys and values and convert them (see :func:`load_zoo_config`)."""
     valid = valid_config_keys()
     unknown = sorted(set(entry) - set(valid))
     if unknown:
         raise ZooConfigError(
             f"{where}: unknown key(s) {describe_unknown(unknown, valid)}; valid keys: {', '.join(valid)}"
         )
-    out = dict(entry)
-    if "n_timesteps" in out:
-        try:
-            out["n_timesteps"] = int(float(out["n_timesteps"]))
-        except (TypeError, ValueError):
-            raise ZooConfigError(
-                f"{where}: n_timesteps must be a number, got {out['n_timesteps']!r}"
-            ) from None
-    if "policy_kwargs" in out:
-        out["policy_kwargs"] = parse_policy_kwargs(out["policy_kwargs"])
-    if isinstance(out.get("train_freq"), list):  # rl_zoo3 does the same
-        out["train_freq"] = tuple(out["train_freq"])
-    return out
+    try:
+        # numeric strings (YAML 1.1 reads 1e-3 as a string), n_timesteps 2e5 -> int, train_freq lists ->
+        # tuples (as rl_zoo3 does), policy_kwargs strings evaluated
+        return validate_hyperparams(entry, where=where)
+    except HyperparameterError as exc:
+        raise ZooHyperparameterError(exc.problems, exc.where) from None
 
 
 def load_zoo_config(
@@ -237,8 +241,10 @@ def load_zoo_config(
 ) -> dict[str, Any]:
     """SACWithModel keyword arguments (plus ``n_timesteps`` and ``policy``) for an env from a zoo config.
 
-    ``policy_kwargs`` strings are evaluated, ``n_timesteps`` becomes an int and ``train_freq`` lists become
-    tuples (as rl_zoo3 does). The result can be passed straight on: ``SACWithModel(env_id, **cfg)``.
+    Every value is checked by key (:func:`sb3_uduc.hyperparams.validate_hyperparams`) and converted:
+    ``policy_kwargs`` strings are evaluated, numeric strings become numbers (YAML 1.1 reads ``1e-3`` as a
+    string), ``n_timesteps`` becomes an int and ``train_freq`` lists become tuples (as rl_zoo3 does). The result
+    can be passed straight on: ``SACWithModel(env_id, **cfg)``.
 
     :param env_id: env ID; perturbed suite IDs (``UDUC/WalkerWalk-damping5-v0``) use the nominal entry
     :param conf: path of the YAML file (default: the bundled ``zoo_configs/sac_with_model.yml``)
@@ -247,8 +253,10 @@ def load_zoo_config(
     :return: a fresh dict
     :raises FileNotFoundError: when ``conf`` does not exist
     :raises ZooEntryNotFoundError: (a ``KeyError``) when there is no entry for the env/variant
-    :raises ZooConfigError: (a ``ValueError``) for invalid YAML or unknown keys (the message lists valid ones)
+    :raises ZooConfigError: (a ``ValueError``) for invalid YAML or unknown keys (the message lists valid ones);
+        :class:`ZooHyperparameterError` (also a :class:`~sb3_uduc.hyperparams.HyperparameterError`) for an
+        invalid value (the message names the key, the value and what is expected)
     """
     entry = raw_zoo_entry(env_id, conf, variant)
-    where = f"{conf if conf is not None else DEFAULT_CONF} [{config_key(env_id, variant)}]"
+    where = f"zoo entry {config_key(env_id, variant)} in {conf if conf is not None else DEFAULT_CONF}"
     return _convert(entry, where)

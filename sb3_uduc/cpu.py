@@ -82,7 +82,7 @@ def torch_threads(n: int | None) -> Iterator[None]:
 
 
 def estimate_update_seconds(
-    policy: th.nn.Module, batch_size: int, fast: bool = True, repeats: int = 20, budget_s: float = 0.25
+    policy: Any, batch_size: int, fast: bool = True, repeats: int = 20, budget_s: float = 0.25
 ) -> float:
     """Rough wall time of one SAC gradient step of ``policy`` at ``batch_size`` on the current device.
 
@@ -97,11 +97,11 @@ def estimate_update_seconds(
     :param budget_s: stop repeating after this many seconds
     :return: seconds per gradient step
     """
-    actor = copy.deepcopy(policy.actor)  # type: ignore[union-attr]
-    critic = copy.deepcopy(policy.critic)  # type: ignore[union-attr]
+    actor: Any = copy.deepcopy(policy.actor)
+    critic: Any = copy.deepcopy(policy.critic)
     device = next(actor.parameters()).device
-    obs_shape = policy.observation_space.shape  # type: ignore[union-attr]
-    act_shape = policy.action_space.shape  # type: ignore[union-attr]
+    obs_shape = tuple(policy.observation_space.shape)
+    act_shape = tuple(policy.action_space.shape)
     obs = th.randn((int(batch_size), *obs_shape), device=device)
     act = th.rand((int(batch_size), *act_shape), device=device) * 2 - 1
     best = float("inf")
@@ -110,7 +110,7 @@ def estimate_update_seconds(
         t0 = time.perf_counter()
         mean, log_std, _ = actor.get_action_dist_params(obs)
         (mean.sum() + log_std.sum()).backward()
-        sum(q.sum() for q in critic(obs, act)).backward()  # type: ignore[union-attr]
+        th.stack([q.sum() for q in critic(obs, act)]).sum().backward()
         if i:
             best = min(best, time.perf_counter() - t0)
         if i >= 3 and time.perf_counter() - start > budget_s:

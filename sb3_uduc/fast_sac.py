@@ -721,6 +721,9 @@ class FastSAC(RealTransitionCheck, SAC):
         ent_coef_lr: float | None = None,
         n_threads: int | str | None = "auto",
     ) -> None:
+        from sb3_uduc.hyperparams import validate_hyperparams
+
+        validate_hyperparams(locals(), "FastSAC keyword argument", convert=False)
         self.fast_update = fast_update
         self.ent_coef_lr = ent_coef_lr
         resolve_threads(n_threads, "cpu")  # validates

@@ -276,6 +276,9 @@ class SACWithModel(RealTransitionCheck, SAC):
     model_env: ModelEnv | None
 
     def __init__(self, policy: Any = "MlpPolicy", env: GymEnv | str | None = None, **kwargs: Any) -> None:
+        from sb3_uduc.hyperparams import validate_hyperparams
+
+        kwargs = validate_hyperparams(kwargs, "SACWithModel keyword argument")
         init_setup_model = bool(kwargs.pop("_init_setup_model", True))
         if env is None and _is_env_like(policy, self.policy_aliases):
             policy, env = "MlpPolicy", policy

@@ -27,8 +27,10 @@ from sb3_uduc.allocator import tune_malloc_from_env
 
 __all__ = [
     "ALGOS",
+    "DefaultsHelpFormatter",
     "TrainConfigError",
     "build_parser",
+    "check_args",
     "main",
     "parse_hyperparams",
     "resolve_hyperparams",
@@ -42,6 +44,35 @@ class TrainConfigError(ValueError):
 
 #: ``--algo`` choices: the model-based learner and plain SAC with the same entry's SAC settings.
 ALGOS: tuple[str, ...] = ("sac_with_model", "sac")
+
+#: Constructor arguments the CLI sets from its own options (``--hyperparams`` must not set them).
+_CLI_OWNED: dict[str, str] = {
+    "seed": "--seed",
+    "device": "--device",
+    "verbose": "-v/--verbose",
+    "zoo_variant": "--variant",
+    "zoo_conf": "--conf",
+}
+
+
+class DefaultsHelpFormatter(argparse.ArgumentDefaultsHelpFormatter):
+    """Appends ``(default: X)`` to an option's help only where it adds something: not for ``None``, ``False``
+    or empty defaults, and not when the help text already states the default.
+
+    :param prog: program name (see :class:`argparse.HelpFormatter`)
+    """
+
+    def _get_help_string(self, action: argparse.Action) -> str | None:
+        text = action.help or ""
+        default = action.default
+        if (
+            default is None
+            or default is False
+            or (isinstance(default, (list, tuple)) and not default)
+            or "default" in text.lower()
+        ):
+            return text
+        return super()._get_help_string(action)
 
 
 def parse_hyperparams(items: Sequence[str]) -> dict[str, Any]:
@@ -73,26 +104,36 @@ def resolve_hyperparams(
     :param conf: zoo YAML (``None``: the bundled one)
     :param variant: entry variant (``None``/``"paper"``, ``"cpu"``, ...)
     :param algo: ``"sac_with_model"`` or ``"sac"`` (keeps only the keyword arguments SB3's SAC accepts)
-    :param overrides: applied last (``policy_kwargs`` strings are evaluated like in the YAML)
+    :param overrides: applied last, checked and converted like the YAML values
+        (:func:`sb3_uduc.hyperparams.validate_hyperparams`: ``policy_kwargs`` strings are evaluated, numeric
+        strings become numbers)
     :return: ``(kwargs including "policy", n_timesteps or None)``
-    :raises ValueError: for an unknown algo or override
+    :raises ValueError: for an unknown algo, an unknown override, an invalid value
+        (:class:`~sb3_uduc.hyperparams.HyperparameterError`) or a model option with ``algo="sac"``
     """
-    from sb3_uduc.config import load_zoo_config, parse_policy_kwargs
+    from sb3_uduc.config import load_zoo_config
+    from sb3_uduc.hyperparams import validate_hyperparams
     from sb3_uduc.sac_with_model import SACWithModel, _sac_kwarg_names
 
     if algo not in ALGOS:
         raise ValueError(f"unknown --algo {algo!r}; valid choices: {', '.join(ALGOS)}")
     cfg = load_zoo_config(env_id, conf=conf, variant=variant)
     overrides = dict(overrides or {})
-    if "policy_kwargs" in overrides:
-        overrides["policy_kwargs"] = parse_policy_kwargs(overrides["policy_kwargs"])
     SACWithModel.check_kwargs({k: v for k, v in overrides.items() if k not in ("policy", "n_timesteps")})
+    overrides = validate_hyperparams(overrides, where="hyperparameter overrides")
+    sac_names = {*_sac_kwarg_names(), "policy", "n_timesteps"}
+    if algo == "sac":
+        model_only = sorted(set(overrides) - sac_names)
+        if model_only:
+            raise ValueError(
+                f"--algo sac (Stable-Baselines3's SAC, no dynamics model) does not take "
+                f"{', '.join(map(repr, model_only))}: SACWithModel option(s), use --algo sac_with_model"
+            )
     cfg.update(overrides)
     n_timesteps = cfg.pop("n_timesteps", None)
     kwargs: dict[str, Any] = {"policy": cfg.pop("policy", "MlpPolicy"), **cfg}
-    if algo == "sac":
-        sac_names = set(_sac_kwarg_names())
-        kwargs = {k: v for k, v in kwargs.items() if k in sac_names or k == "policy"}
+    if algo == "sac":  # the same entry's SAC settings; its model options are dropped
+        kwargs = {k: v for k, v in kwargs.items() if k in sac_names}
     return kwargs, None if n_timesteps is None else int(n_timesteps)
 
 
@@ -104,30 +145,71 @@ def build_parser() -> argparse.ArgumentParser:
     p = argparse.ArgumentParser(
         prog="python -m sb3_uduc train",
         description="Train SACWithModel (MBPO + nll/l2/fdiv/uduc ensemble loss) or SAC from a zoo config.",
+        formatter_class=DefaultsHelpFormatter,
     )
     p.add_argument("--env", required=True, help="env ID, e.g. UDUC/WalkerStand-v0 (perturbed IDs allowed)")
     p.add_argument(
         "--conf", default=None, help="zoo YAML (default: the bundled zoo_configs/sac_with_model.yml)"
     )
     p.add_argument("--variant", default=None, help="entry variant: paper (default, Table 4/5) or cpu")
+    p.add_argument("--algo", default="sac_with_model", choices=ALGOS, help="learner")
     p.add_argument(
-        "--algo", default="sac_with_model", choices=ALGOS, help="learner (default: sac_with_model)"
+        "--model-loss",
+        default=None,
+        help="override model_loss: nll, l2, fdiv or uduc (--algo sac_with_model only; default: the entry's)",
     )
-    p.add_argument("--model-loss", default=None, help="override model_loss: nll, l2, fdiv or uduc")
-    p.add_argument("-n", "--n-timesteps", type=int, default=None, help="override the entry's n_timesteps")
-    p.add_argument("--seed", type=int, default=0, help="random seed (default 0)")
     p.add_argument(
-        "--hyperparams", nargs="*", default=[], metavar="KEY=VALUE", help="override constructor kwargs"
+        "-n",
+        "--n-timesteps",
+        type=int,
+        default=None,
+        help="training steps, > 0 (default: the entry's n_timesteps)",
     )
-    p.add_argument("--log-folder", default="logs", help="output root (default logs/)")
-    p.add_argument("--device", default="cpu", help="torch device (default cpu)")
+    p.add_argument("--seed", type=int, default=0, help="random seed (>= 0)")
+    p.add_argument(
+        "--hyperparams",
+        nargs="*",
+        default=[],
+        metavar="KEY=VALUE",
+        help="override the entry's hyperparameters (YAML values), e.g. learning_starts=500 model_lr=1e-3",
+    )
+    p.add_argument("--log-folder", default="logs", help="output root")
+    p.add_argument("--device", default="cpu", help="torch device")
     p.add_argument("--eval-episodes", type=int, default=5, help="episodes of the final evaluation (0: none)")
-    p.add_argument("--log-interval", type=int, default=1, help="write a log row every N episodes (default 1)")
-    p.add_argument("--threads", type=int, default=1, help="torch threads (default 1)")
+    p.add_argument("--log-interval", type=int, default=1, help="write a log row every N episodes")
+    p.add_argument("--threads", type=int, default=1, help="torch threads")
     p.add_argument("--no-progress", action="store_true", help="no progress bar")
     p.add_argument("--save-replay-buffer", action="store_true", help="also save the real replay buffer")
     p.add_argument("-v", "--verbose", type=int, default=0, help="SB3 verbosity (1: print logs to stdout)")
     return p
+
+
+def check_args(args: argparse.Namespace) -> None:
+    """Check the parsed options that argparse cannot (ranges, --model-loss with --algo sac).
+
+    :param args: parsed :func:`build_parser` arguments
+    :raises ValueError: naming the option, the value and what it accepts
+    """
+    bounds = (
+        ("-n/--n-timesteps", args.n_timesteps, 1),
+        ("--seed", args.seed, 0),
+        ("--eval-episodes", args.eval_episodes, 0),
+        ("--log-interval", args.log_interval, 1),
+        ("--threads", args.threads, 1),
+        ("-v/--verbose", args.verbose, 0),
+    )
+    for option, value, lo in bounds:
+        if value is not None and value < lo:
+            raise ValueError(f"{option} must be an integer >= {lo}, got {value}")
+    if args.model_loss is not None:
+        from sb3_uduc.hyperparams import HYPERPARAMETERS, validate_hyperparams
+
+        if args.algo != "sac_with_model":
+            raise ValueError(
+                f"--model-loss {args.model_loss} needs --algo sac_with_model (--algo {args.algo} has no dynamics "
+                f"model); --model-loss accepts {HYPERPARAMETERS['model_loss'].expected}"
+            )
+        validate_hyperparams({"model_loss": args.model_loss}, where="--model-loss")
 
 
 def _slug(env_id: str) -> str:
@@ -150,8 +232,9 @@ def run(args: argparse.Namespace) -> dict[str, Any]:
     from sb3_uduc.envs import make_env
 
     console = Console()
-    torch.set_num_threads(max(1, int(args.threads)))
     try:
+        check_args(args)
+        torch.set_num_threads(int(args.threads))
         model, n_timesteps, run_dir = _setup(args)
     except (KeyError, ValueError, TypeError, FileNotFoundError) as exc:
         msg = str(exc.args[0]) if isinstance(exc, KeyError) and exc.args else str(exc)
@@ -222,13 +305,16 @@ def _setup(args: argparse.Namespace) -> tuple[Any, int, Path]:
     from stable_baselines3.common.monitor import Monitor
 
     from sb3_uduc.envs import make_env
+    from sb3_uduc.hyperparams import validate_hyperparams
     from sb3_uduc.sac_with_model import SACWithModel
 
     overrides = parse_hyperparams(args.hyperparams)
+    owned = [f"{k!r} (use {_CLI_OWNED[k]})" for k in overrides if k in _CLI_OWNED]
+    if owned:
+        raise ValueError(f"--hyperparams must not set {', '.join(owned)}")
+    overrides = validate_hyperparams(overrides, where="--hyperparams")
     if args.model_loss is not None:
         overrides["model_loss"] = args.model_loss
-    if args.algo == "sac":
-        overrides = {k: v for k, v in overrides.items() if k != "model_loss"}
     kwargs, n_timesteps = resolve_hyperparams(args.env, args.conf, args.variant, args.algo, overrides)
     if args.n_timesteps is not None:
         n_timesteps = int(args.n_timesteps)

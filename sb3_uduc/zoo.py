@@ -1,20 +1,29 @@
 """Run rl_zoo3's training script with ``SACWithModel`` in its algorithm table (optional ``[zoo]`` extra).
 
-Usage (any rl_zoo3 ``train.py`` option works; two are added)::
+Install the extra from a clone of this repository (the package is not on a package index)::
 
-    python -m sb3_uduc.zoo --algo sac_with_model --env UDUC/WalkerStand-v0 --variant cpu -n 20000
+    pip install -e ".[zoo]"       # rl_zoo3 and tensorboard
 
-* ``--algo sac_with_model`` is :class:`sb3_uduc.SACWithModel` (rl_zoo3's own algorithms stay available);
+Usage (any rl_zoo3 ``train.py`` option works; ``--variant`` is added)::
+
+    python -m sb3_uduc.zoo --algo sac_with_model --env UDUC/WalkerStand-v0 --variant cpu -n 20000 --progress
+
+* ``--algo`` defaults to ``sac_with_model``, i.e. :class:`sb3_uduc.SACWithModel` (rl_zoo3's own algorithms
+  stay available);
 * ``--conf-file`` defaults to the bundled ``zoo_configs/sac_with_model.yml`` (rl_zoo3 reads it as is);
 * ``--variant NAME`` picks the ``<env>@NAME`` entry of that file: rl_zoo3 looks entries up by the bare env
   ID, so the launcher writes that one entry under the env ID into a temporary YAML and passes it on (the
-  same happens for perturbed suite IDs, which use their nominal task's entry).
+  same happens for perturbed suite IDs, which use their nominal task's entry);
+* ``--seed`` defaults to 0 (rl_zoo3 alone draws a random seed; ``--seed -1`` still asks it for one);
+* ``-P/--progress`` (a progress bar) and ``-tb/--tensorboard-log DIR`` (tensorboard event files, which need
+  the ``tensorboard`` package of the ``[zoo]`` extra) are rl_zoo3's own options, listed in ``--help``.
 
 Importing :mod:`sb3_uduc` registers the ``UDUC/...`` IDs; other perturbed IDs are registered on demand.
 """
 
 from __future__ import annotations
 
+import argparse
 import os
 import sys
 import tempfile
@@ -24,59 +33,146 @@ import yaml
 
 from sb3_uduc.allocator import tune_malloc_from_env
 
-__all__ = ["ALGO_NAME", "main", "register_with_rl_zoo3"]
+__all__ = ["ALGO_NAME", "DEFAULT_SEED", "build_rl_zoo3_argv", "main", "register_with_rl_zoo3"]
 
 #: Name of SACWithModel in rl_zoo3's algorithm table.
 ALGO_NAME = "sac_with_model"
+
+#: Seed used when ``--seed`` is not given (rl_zoo3's own default, -1, draws a random one).
+DEFAULT_SEED = 0
+
+_INSTALL_HINT = 'pip install -e ".[zoo]" in a clone of sb3-uduc (or pip install rl_zoo3)'
+
+
+class LauncherError(ValueError):
+    """A launcher option is invalid (exit code 2, one line on stderr)."""
 
 
 def register_with_rl_zoo3() -> None:
     """Add ``SACWithModel`` to ``rl_zoo3.utils.ALGOS`` (idempotent).
 
-    :raises ImportError: when rl_zoo3 is not installed (``pip install "sb3-uduc[zoo]"``)
+    :raises ImportError: when rl_zoo3 is not installed (``pip install -e ".[zoo]"`` in a clone)
     """
     try:
         from rl_zoo3.utils import ALGOS
     except ImportError as exc:
-        raise ImportError(
-            'rl_zoo3 is not installed: pip install "sb3-uduc[zoo]" (or pip install rl_zoo3)'
-        ) from exc
+        raise ImportError(f"rl_zoo3 is not installed: {_INSTALL_HINT}") from exc
     from sb3_uduc.sac_with_model import SACWithModel
 
     ALGOS[ALGO_NAME] = SACWithModel
 
 
-def _pop_option(args: list[str], *names: str) -> str | None:
-    """Remove ``--name VALUE`` / ``--name=VALUE`` from ``args``; return VALUE (last one wins)."""
-    value = None
-    out: list[str] = []
-    i = 0
-    while i < len(args):
-        arg = args[i]
-        key, eq, val = arg.partition("=")
-        if key in names:
-            if eq:
-                value = val
-                i += 1
-                continue
-            if i + 1 >= len(args):
-                raise SystemExit(f"error: {arg} needs a value")
-            value = args[i + 1]
-            i += 2
-            continue
-        out.append(arg)
-        i += 1
-    args[:] = out
-    return value
+def _parser() -> argparse.ArgumentParser:
+    p = argparse.ArgumentParser(
+        prog="python -m sb3_uduc.zoo",
+        description="rl_zoo3's train.py with SACWithModel registered as 'sac_with_model' and the bundled zoo "
+        "config as the default --conf-file. Needs the [zoo] extra: " + _INSTALL_HINT + ".",
+        epilog="Every other rl_zoo3 train.py option passes through unchanged, e.g. -n/--n-timesteps, "
+        "--eval-freq (-1: no evaluation), -f/--log-folder (default logs), -params/--hyperparams key:value, "
+        "--env-kwargs, --device, --verbose; `python -m rl_zoo3.train --help` lists them all.",
+        allow_abbrev=False,  # an abbreviated option belongs to rl_zoo3, which expands it itself
+    )
+    p.add_argument(
+        "--algo",
+        default=ALGO_NAME,
+        help="algorithm from rl_zoo3's table (default: %(default)s = sb3_uduc.SACWithModel)",
+    )
+    p.add_argument(
+        "--env",
+        metavar="ENV_ID",
+        help="env ID: a suite ID such as UDUC/WalkerStand-v0 (perturbed IDs like "
+        "UDUC/WalkerStand-thigh0.4-v0 are registered on demand) or any gymnasium ID "
+        "(not given: rl_zoo3's CartPole-v1)",
+    )
+    p.add_argument(
+        "--variant",
+        metavar="NAME",
+        help="use the '<env>@NAME' entry of the config, e.g. cpu (not given: the un-suffixed paper entry); "
+        "needs --env",
+    )
+    p.add_argument(
+        "-conf",
+        "--conf-file",
+        metavar="YAML",
+        help="hyperparameter YAML in rl_zoo3's format (not given: sb3_uduc/zoo_configs/sac_with_model.yml "
+        "for --algo sac_with_model, rl_zoo3's own files for its algorithms)",
+    )
+    p.add_argument(
+        "--seed",
+        type=int,
+        default=DEFAULT_SEED,
+        help="random seed (default: %(default)s; -1: let rl_zoo3 draw a random one, its own default)",
+    )
+    p.add_argument(
+        "-P",
+        "--progress",
+        action="store_true",
+        help="show a progress bar during training (rl_zoo3's option; tqdm + rich)",
+    )
+    p.add_argument(
+        "-tb",
+        "--tensorboard-log",
+        metavar="DIR",
+        help="also write tensorboard event files under DIR (rl_zoo3's option; needs the tensorboard "
+        "package, part of the [zoo] extra; not given: no tensorboard logs)",
+    )
+    return p
+
+
+def build_rl_zoo3_argv(argv: Sequence[str]) -> tuple[list[str], str | None]:
+    """Translate the launcher's arguments into rl_zoo3 ``train.py`` arguments.
+
+    :param argv: the launcher's arguments (without the program name)
+    :return: ``(rl_zoo3 arguments, temporary YAML to delete afterwards or None)``
+    :raises LauncherError: for ``--variant`` without ``--env`` or a missing/invalid zoo entry
+    :raises SystemExit: for ``--help`` (code 0) or an invalid value of a launcher option (code 2)
+    """
+    import sb3_uduc  # noqa: F401  (registers the UDUC/... IDs)
+    from sb3_uduc.config import DEFAULT_CONF, config_key, raw_zoo_entry
+    from sb3_uduc.envs import ensure_registered, is_uduc_id
+
+    opts, rest = _parser().parse_known_args(list(argv))
+    env_id: str | None = opts.env
+    conf: str | None = opts.conf_file
+    if opts.variant is not None and env_id is None:
+        raise LauncherError("--variant needs --env")
+    if env_id is not None and is_uduc_id(env_id):
+        env_id = ensure_registered(env_id)
+    tmp_path = None
+    if env_id is not None and (opts.variant is not None or config_key(env_id) != env_id):
+        # rl_zoo3 looks the bare env ID up: write the chosen entry (variant / nominal task) under it.
+        try:
+            entry = raw_zoo_entry(env_id, conf=conf, variant=opts.variant)
+        except (KeyError, ValueError, FileNotFoundError) as exc:
+            raise LauncherError(str(exc)) from None
+        with tempfile.NamedTemporaryFile("w", suffix=".yml", delete=False) as fh:
+            yaml.safe_dump({env_id: entry}, fh, sort_keys=False)
+            tmp_path = fh.name
+        conf = tmp_path
+    elif conf is None and opts.algo == ALGO_NAME:
+        conf = str(DEFAULT_CONF)
+    out = ["--algo", opts.algo, "--seed", str(opts.seed)]
+    if env_id is not None:
+        out += ["--env", env_id]
+    if conf is not None:
+        out += ["--conf-file", conf]
+    if opts.progress:
+        out.append("--progress")
+    if opts.tensorboard_log is not None:
+        out += ["--tensorboard-log", opts.tensorboard_log]
+    return out + rest, tmp_path
 
 
 def main(argv: Sequence[str] | None = None) -> int:
     """Run rl_zoo3's ``train()`` with SACWithModel registered.
 
     :param argv: rl_zoo3 ``train.py`` arguments plus ``--variant`` (default: ``sys.argv[1:]``)
-    :return: exit code
+    :return: exit code (0 also for ``--help``; 1: rl_zoo3 missing; 2: bad launcher options)
     """
     args = list(sys.argv[1:] if argv is None else argv)
+    if any(a in ("-h", "--help") for a in args):
+        _parser().print_help()  # works without rl_zoo3
+        return 0
     tune_malloc_from_env()
     try:
         register_with_rl_zoo3()
@@ -85,42 +181,15 @@ def main(argv: Sequence[str] | None = None) -> int:
         return 1
     import rl_zoo3.train
 
-    import sb3_uduc  # noqa: F401  (registers the UDUC/... IDs)
-    from sb3_uduc.config import DEFAULT_CONF, config_key, raw_zoo_entry
-    from sb3_uduc.envs import ensure_registered, is_uduc_id
-
-    variant = _pop_option(args, "--variant")
-    conf = _pop_option(args, "-conf", "--conf-file")
-    env_id = _pop_option(args, "--env")
-    algo = _pop_option(args, "--algo")
-    if algo is None:
-        algo = ALGO_NAME
-    if env_id is not None and is_uduc_id(env_id):
-        env_id = ensure_registered(env_id)
-    tmp_path = None
-    if variant is not None and env_id is None:
-        print("error: --variant needs --env", file=sys.stderr)
+    try:
+        new_args, tmp_path = build_rl_zoo3_argv(args)
+    except ValueError as exc:  # LauncherError, EnvSpecError
+        print(f"error: {exc}", file=sys.stderr)
         return 2
-    if env_id is not None and (variant is not None or config_key(env_id) != env_id):
-        # rl_zoo3 looks the bare env ID up: write the chosen entry (variant / nominal task) under it.
-        try:
-            entry = raw_zoo_entry(env_id, conf=conf, variant=variant)
-        except (KeyError, ValueError, FileNotFoundError) as exc:
-            print(f"error: {exc}", file=sys.stderr)
-            return 2
-        with tempfile.NamedTemporaryFile("w", suffix=".yml", delete=False) as fh:
-            yaml.safe_dump({env_id: entry}, fh, sort_keys=False)
-            tmp_path = fh.name
-        conf = tmp_path
-    elif conf is None and algo == ALGO_NAME:
-        conf = str(DEFAULT_CONF)
-    new_args = ["--algo", algo]
-    if env_id is not None:
-        new_args += ["--env", env_id]
-    if conf is not None:
-        new_args += ["--conf-file", conf]
+    except SystemExit as exc:  # argparse: bad value of a launcher option (message already printed)
+        return exc.code if isinstance(exc.code, int) else 2
     old_argv = sys.argv
-    sys.argv = ["rl_zoo3-train", *new_args, *args]
+    sys.argv = ["rl_zoo3-train", *new_args]
     try:
         rl_zoo3.train.train()
     finally:

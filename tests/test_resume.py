@@ -77,7 +77,7 @@ def test_load_errors_name_the_path_and_the_cause(tmp_path):
     assert ".zip.zip'" not in str(err.value).split("(nor")[0]
     sac = SAC("MlpPolicy", "Pendulum-v1", policy_kwargs={"net_arch": [8]}, buffer_size=100)
     sac.save(tmp_path / "plain_sac.zip")
-    with pytest.raises(ValueError, match="holds no dynamics ensemble.*SAC.load"):
+    with pytest.raises(ValueError, match=r"holds no dynamics ensemble.*SAC\.load"):
         SACWithModel.load(tmp_path / "plain_sac.zip")
     (tmp_path / "junk.zip").write_text("not a zip")
     with pytest.raises(ValueError, match="not a zip file"):

@@ -15,10 +15,22 @@ Registration mechanism (gymnasium 1.x has no entry-point plugins):
   (see :mod:`sb3_uduc.envs.randomized`).
 
 Registering is cheap (no MuJoCo): dm_control is imported only when an env is built.
+
+Headless rendering: dm_control picks its OpenGL backend once, when it is first imported, and by default
+tries GLFW first, which on a machine without a display warns ``GLFWError: X11: The DISPLAY environment
+variable is missing`` and then cannot render. So before :mod:`sb3_uduc.envs.dmc` imports dm_control,
+:func:`select_render_backend` sets ``MUJOCO_GL`` on a Linux machine without ``DISPLAY``/``WAYLAND_DISPLAY``
+when the user has not set it: ``egl`` if an EGL display can be initialised, else ``osmesa`` if libOSMesa
+is installed, else ``disabled`` (envs work, ``render()`` raises a clear
+:class:`~sb3_uduc.envs.dmc.RenderError`). A ``MUJOCO_GL`` set by the user is never changed.
 """
 
 from __future__ import annotations
 
+import difflib
+import importlib
+import os
+import sys
 from collections.abc import Callable, Mapping
 from typing import Any
 
@@ -35,16 +47,19 @@ from sb3_uduc.envs.specs import (
     TASKS,
     VERSION,
     EnvSpecError,
+    EnvSpecTypeError,
     OutOfTestRangeWarning,
     ParamSpec,
     TaskSpec,
     all_grid_ids,
     canonical_value,
+    did_you_mean,
     format_env_id,
     format_value,
     get_task,
     is_uduc_id,
     parse_env_id,
+    suggest_tasks,
 )
 
 __all__ = [
@@ -57,6 +72,7 @@ __all__ = [
     "TASK_ALIASES",
     "VERSION",
     "EnvSpecError",
+    "EnvSpecTypeError",
     "OutOfTestRangeWarning",
     "ParamSpec",
     "RandomizedEnv",
@@ -71,6 +87,7 @@ __all__ = [
     "make_env",
     "parse_env_id",
     "register_envs",
+    "select_render_backend",
     "termination_fn",
 ]
 
@@ -82,6 +99,10 @@ def _register(env_id: str, spec: TaskSpec, params: dict[str, float]) -> None:
     if env_id in gymnasium.registry:
         return
     kwargs: dict[str, Any] = dict(params)
+    if params:
+        # The env compares its keyword parameters with these: gymnasium.make(id, thigh_length=0.3) on an ID
+        # that says thigh0.4 overwrites the keyword above but not this copy, and is refused.
+        kwargs["id_params"] = dict(params)
     if spec.domain != "cartpole":
         kwargs = {"task": spec.name, **kwargs}
     gymnasium.register(
@@ -129,14 +150,113 @@ def make_env(env_id: str, *, randomize: Mapping[str, Any] | None = None, **kwarg
         at every reset; returns a :class:`~sb3_uduc.envs.randomized.RandomizedEnv` around the suite ID
         (``resolution=``/``cache=`` are its own keywords, the rest go to the base env). ``None``: no
         randomization (the plain ``gymnasium.make`` path)
-    :param kwargs: forwarded to ``gymnasium.make`` (e.g. ``render_mode="rgb_array"``, ``thigh_length=0.4``)
+    :param kwargs: forwarded to ``gymnasium.make`` (e.g. ``render_mode="rgb_array"``, ``thigh_length=0.4``).
+        Parameter values must be real numbers (``int``/``float``, not ``str`` or ``bool``), and a parameter
+        the ID already fixes may only be repeated with the same value
     :return: the env
+    :raises EnvSpecError: (a ``ValueError``) for an unknown or malformed suite ID, a name close to a suite
+        task or alias (``"walker_stnd"``: the message suggests ``'walker_stand'``), a bad parameter name or
+        value, or a keyword that contradicts the ID
     """
     if randomize is not None:
         return RandomizedEnv(env_id, randomize, **kwargs)
     if is_uduc_id(env_id):
         env_id = ensure_registered(env_id)
+    elif isinstance(env_id, str) and env_id not in gymnasium.registry:
+        error = _unknown_id_error(env_id)
+        if error is not None:
+            raise error
     return gymnasium.make(env_id, **kwargs)
+
+
+def _best_ratio(name: str, candidates: list[str]) -> float:
+    """The highest case-insensitive :class:`difflib.SequenceMatcher` ratio of ``name`` to any candidate."""
+    matcher = difflib.SequenceMatcher(b=name.lower())
+    best = 0.0
+    for candidate in candidates:
+        matcher.set_seq1(candidate.lower())
+        if matcher.real_quick_ratio() > best and matcher.quick_ratio() > best:
+            best = max(best, matcher.ratio())
+    return best
+
+
+def _unknown_id_error(env_id: str) -> EnvSpecError | None:
+    """The error for an unregistered ID that looks like a mistyped suite name (``"walker_stnd"``), else ``None``.
+
+    A suite name must be at least as close as the closest other gymnasium ID, so that ``"Walker2d-v9"``
+    still gets gymnasium's own answer (``Did you mean ...``).
+    """
+    suggestions = suggest_tasks(env_id)
+    if not suggestions:
+        return None
+    others = [k for k in gymnasium.registry if not k.startswith(f"{NAMESPACE}/")]
+    if _best_ratio(env_id, others) > _best_ratio(env_id, suggestions[:1]):
+        return None
+    valid = ", ".join(f"{t.base_id} (alias '{t.alias}')" for t in TASKS.values())
+    return EnvSpecError(
+        f"Unknown env ID {env_id!r}{did_you_mean(suggestions)}; suite tasks: {valid} "
+        f"(perturbed: '{NAMESPACE}/<Task>[-<param><value>]...-{VERSION}'); any other registered gymnasium ID "
+        "works too"
+    )
+
+
+#: Why :func:`select_render_backend` chose its backend (``None``: it did not choose one), for error messages.
+RENDER_BACKEND_NOTE: str | None = None
+
+
+def select_render_backend() -> str | None:
+    """Choose dm_control's OpenGL backend on a headless Linux machine before dm_control is first imported.
+
+    Does nothing when ``MUJOCO_GL`` is set (also to ``""``), when dm_control's renderer is already imported,
+    when ``DISPLAY`` or ``WAYLAND_DISPLAY`` is set, or on macOS/Windows. Otherwise it sets ``MUJOCO_GL`` (in
+    ``os.environ``, so subprocesses inherit it) to the first of ``egl`` (tried by importing dm_control's
+    renderer, which initialises an EGL display) and ``osmesa`` (if libOSMesa is installed) that works, else
+    to ``disabled``. Called by :mod:`sb3_uduc.envs.dmc` before it imports dm_control, so dm_control never
+    tries GLFW (and never prints GLFW's ``DISPLAY`` warning) where there is no display.
+
+    :return: the backend chosen here (``"egl"``, ``"osmesa"`` or ``"disabled"``), or ``None`` when it left
+        the choice to the user / dm_control
+    """
+    global RENDER_BACKEND_NOTE
+    if "MUJOCO_GL" in os.environ or "dm_control._render" in sys.modules:
+        return None
+    if not sys.platform.startswith("linux") or os.environ.get("DISPLAY") or os.environ.get("WAYLAND_DISPLAY"):
+        return None
+    pyopengl = os.environ.get("PYOPENGL_PLATFORM")
+    tried: list[str] = []
+    for backend in ("egl", "osmesa"):
+        if pyopengl and pyopengl != backend:
+            continue  # dm_control refuses a backend that differs from PYOPENGL_PLATFORM
+        if backend == "osmesa":
+            import ctypes.util
+
+            if ctypes.util.find_library("OSMesa") is None:
+                tried.append("osmesa (libOSMesa not installed)")
+                continue
+        os.environ["MUJOCO_GL"] = backend
+        try:
+            importlib.import_module("dm_control._render")
+        # ImportError("Cannot initialize a headless EGL display."), RuntimeError (bad MUJOCO_EGL_DEVICE_ID), ...
+        except Exception as exc:
+            tried.append(f"{backend} ({type(exc).__name__}: {exc})")
+            sys.modules.pop("dm_control._render", None)
+            del os.environ["MUJOCO_GL"]
+            if pyopengl is None:
+                os.environ.pop("PYOPENGL_PLATFORM", None)
+            else:
+                os.environ["PYOPENGL_PLATFORM"] = pyopengl
+            if "OpenGL" in sys.modules:
+                break  # PyOpenGL fixed its platform when it was imported: no second backend in this process
+            continue
+        RENDER_BACKEND_NOTE = f"no DISPLAY, so sb3_uduc set MUJOCO_GL={backend}"
+        return backend
+    os.environ["MUJOCO_GL"] = "disabled"
+    RENDER_BACKEND_NOTE = (
+        "no DISPLAY and no headless OpenGL backend works here (tried: "
+        + ("; ".join(tried) if tried else f"none, PYOPENGL_PLATFORM={pyopengl!r}")
+        + "), so sb3_uduc set MUJOCO_GL=disabled"
+    )
+    return "disabled"
 
 
 def _never_terminate(obs: Any) -> np.ndarray:

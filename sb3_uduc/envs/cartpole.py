@@ -28,12 +28,15 @@ ensemble (batched, differentiable in ``pole_mass``/``pole_length``).
 from __future__ import annotations
 
 import math
+from collections.abc import Mapping
 from typing import Any, SupportsFloat, TypeVar
 
 import gymnasium as gym
 import numpy as np
 import torch
 from gymnasium import spaces
+
+from sb3_uduc.envs.specs import TASKS, require_real
 
 __all__ = [
     "CART_MASS",
@@ -187,6 +190,10 @@ class CartpoleBalanceEnv(gym.Env[np.ndarray, np.ndarray]):
     :param terminate_on_fall: terminate when leaving the upright limits (default) or continue with reward 0
     :param cart_mass: cart mass (kg)
     :param force_mag: force (N) of a unit action
+    :param id_params: the parameters written in the env ID (full name -> value), passed by the registration
+        of a perturbed ID; ``pole_mass``/``pole_length`` keywords that contradict them raise
+        :class:`~sb3_uduc.envs.specs.EnvSpecError` (the same value is fine). Every number above must be a real
+        number (``int``/``float``, not ``str`` or ``bool``: :class:`~sb3_uduc.envs.specs.EnvSpecTypeError`)
     """
 
     metadata = {"render_modes": ["rgb_array"], "render_fps": 50}
@@ -200,8 +207,19 @@ class CartpoleBalanceEnv(gym.Env[np.ndarray, np.ndarray]):
         terminate_on_fall: bool = True,
         cart_mass: float = CART_MASS,
         force_mag: float = FORCE_MAG,
+        id_params: Mapping[str, float] | None = None,
     ) -> None:
         super().__init__()
+        spec = TASKS["CartpoleBalance"]
+        for name, value in (("noise_std", noise_std), ("cart_mass", cart_mass), ("force_mag", force_mag)):
+            require_real(value, f"CartpoleBalance.{name}")
+        if not isinstance(terminate_on_fall, (bool, np.bool_)):
+            raise ValueError(f"terminate_on_fall must be True or False, got {terminate_on_fall!r}")
+        for name, value in (("pole_mass", pole_mass), ("pole_length", pole_length)):
+            require_real(value, f"CartpoleBalance.{name}", spec.params[name].valid_text())
+        if id_params:
+            params = spec.merge_id_params({"pole_mass": pole_mass, "pole_length": pole_length}, id_params)
+            pole_mass, pole_length = params["pole_mass"], params["pole_length"]
         validate_cartpole_params(pole_mass, pole_length)
         if not (math.isfinite(noise_std) and noise_std >= 0):
             raise ValueError(f"noise_std must be a finite number >= 0, got {noise_std!r}")

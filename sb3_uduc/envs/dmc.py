@@ -33,18 +33,25 @@ Edits (``L`` = value; a parameter at exactly its nominal value is not edited, so
 from __future__ import annotations
 
 import functools
+import os
 from collections.abc import Mapping
 from typing import Any
 
-import gymnasium
-import numpy as np
-from dm_control.rl import control
-from dm_control.suite import common, humanoid, walker
-from gymnasium import spaces
-from lxml import etree
-from shimmy.dm_control_compatibility import DmControlCompatibilityV0
+from sb3_uduc import envs as _envs
 
-from sb3_uduc.envs.specs import EnvSpecError, TaskSpec, get_task
+# Before dm_control is imported: on a headless machine pick EGL/OSMesa instead of dm_control's GLFW default
+# (which warns about the missing DISPLAY); see sb3_uduc.envs.select_render_backend.
+_envs.select_render_backend()
+
+import gymnasium  # noqa: E402
+import numpy as np  # noqa: E402
+from dm_control.rl import control  # noqa: E402
+from dm_control.suite import common, humanoid, walker  # noqa: E402
+from gymnasium import spaces  # noqa: E402
+from lxml import etree  # noqa: E402
+from shimmy.dm_control_compatibility import DmControlCompatibilityV0  # noqa: E402
+
+from sb3_uduc.envs.specs import EnvSpecError, TaskSpec, get_task  # noqa: E402
 
 #: Stock geometry the walker edits refer to.
 WALKER_TORSO_START_Z = 1.3
@@ -225,13 +232,19 @@ class DMControlEnv(gymnasium.Env[np.ndarray, np.ndarray]):
     stock one for the nominal task.
 
     :param task: ``"WalkerStand"``, ``"WalkerWalk"`` or ``"HumanoidWalk"`` (or alias/base ID)
-    :param render_mode: ``None`` or ``"rgb_array"`` (headless rendering needs ``MUJOCO_GL=egl`` or ``osmesa``)
+    :param render_mode: ``None`` or ``"rgb_array"`` (headless rendering needs ``MUJOCO_GL=egl`` or ``osmesa``;
+        without a display and without ``MUJOCO_GL``, :func:`sb3_uduc.envs.select_render_backend` picks one)
     :param render_kwargs: ``physics.render`` kwargs (default ``height=240, width=320, camera_id=0``)
     :param raise_start_height: walker only: start the torso higher by the added leg/torso length (default,
         see the module docstring); ``False`` reproduces RWRL (long legs may start inside the floor)
     :param environment_kwargs: extra ``dm_control.rl.control.Environment`` kwargs
+    :param id_params: the parameters written in the env ID (full name -> value), passed by the registration
+        of a perturbed ID; a keyword parameter that contradicts them raises :class:`EnvSpecError` (so
+        ``gymnasium.make("UDUC/WalkerStand-thigh0.4-v0", thigh_length=0.3)`` is refused, the same value is fine)
     :param params: perturbed physical parameters by full (or short) name, e.g. ``thigh_length=0.4``;
-        missing ones are nominal. Non-physical values raise :class:`EnvSpecError` before MuJoCo is touched.
+        missing ones are nominal. Values must be real numbers (``int``/``float``, not ``str`` or ``bool``:
+        :class:`~sb3_uduc.envs.specs.EnvSpecTypeError`); non-physical values raise :class:`EnvSpecError`,
+        both before MuJoCo is touched.
     """
 
     metadata = {"render_modes": list(RENDER_MODES), "render_fps": 40}
@@ -243,14 +256,17 @@ class DMControlEnv(gymnasium.Env[np.ndarray, np.ndarray]):
         render_kwargs: Mapping[str, Any] | None = None,
         raise_start_height: bool = True,
         environment_kwargs: Mapping[str, Any] | None = None,
+        id_params: Mapping[str, float] | None = None,
         **params: float,
     ) -> None:
         spec = _dmc_spec(task)
-        perturbed = spec.validate_params(params)
+        perturbed = spec.merge_id_params(params, id_params)
         if render_mode is not None and render_mode not in RENDER_MODES:
             raise EnvSpecError(
                 f"Unknown render_mode {render_mode!r}; valid choices: None, {', '.join(RENDER_MODES)}"
             )
+        if not isinstance(raise_start_height, (bool, np.bool_)):
+            raise EnvSpecError(f"raise_start_height must be True or False, got {raise_start_height!r}")
         self.task_spec: TaskSpec = spec
         #: every parameter of the task (nominal where not perturbed), full name -> value
         self.params: dict[str, float] = {**spec.nominal_params, **perturbed}
@@ -334,9 +350,14 @@ class DMControlEnv(gymnasium.Env[np.ndarray, np.ndarray]):
         try:
             return self.dm_env.physics.render(**self._gym_env.render_kwargs)
         except Exception as exc:  # no usable OpenGL backend
+            backend = os.environ.get("MUJOCO_GL")
+            note = _envs.RENDER_BACKEND_NOTE or (
+                f"MUJOCO_GL={backend!r}" if backend is not None else "MUJOCO_GL unset"
+            )
             raise RenderError(
-                f"MuJoCo rendering failed ({type(exc).__name__}: {exc}). Headless rendering needs an OpenGL "
-                "backend selected before MuJoCo is imported: MUJOCO_GL=egl (libegl1 + Mesa) or MUJOCO_GL=osmesa"
+                f"MuJoCo rendering failed ({type(exc).__name__}: {exc}; {note}). Headless rendering needs an "
+                "OpenGL backend selected before dm_control is imported: MUJOCO_GL=egl (Debian/Ubuntu: libegl1 "
+                "+ Mesa, or the NVIDIA driver) or MUJOCO_GL=osmesa (libosmesa6); with a display, MUJOCO_GL=glfw"
             ) from exc
 
     def close(self) -> None:

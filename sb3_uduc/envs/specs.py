@@ -16,10 +16,12 @@ parameters appear in the order of :attr:`TaskSpec.params`.
 
 from __future__ import annotations
 
+import difflib
 import math
+import numbers
 import re
 import warnings
-from collections.abc import Mapping
+from collections.abc import Iterable, Mapping
 from dataclasses import dataclass, field
 
 import numpy as np
@@ -43,8 +45,59 @@ class EnvSpecError(ValueError):
     """A task ID, task name, parameter name or parameter value is not valid (the message lists the valid choices)."""
 
 
+class EnvSpecTypeError(EnvSpecError, TypeError):
+    """A parameter value is not a real number (a ``str``, a ``bool``, ...): both a ``ValueError`` (like every
+    :class:`EnvSpecError`) and a ``TypeError``."""
+
+
 class OutOfTestRangeWarning(UserWarning):
     """A parameter value lies outside the paper's test range: allowed (users probe beyond it), but flagged."""
+
+
+def close_matches(name: str, candidates: Iterable[str], n: int = 3, cutoff: float = 0.7) -> list[str]:
+    """The candidates closest to a (mistyped) name, best first, compared case-insensitively.
+
+    :param name: the name that was not found
+    :param candidates: the valid names
+    :param n: at most this many matches
+    :param cutoff: minimum :class:`difflib.SequenceMatcher` ratio (0..1)
+    :return: matching candidates in their original spelling (possibly empty)
+    """
+    by_lower: dict[str, str] = {}
+    for c in candidates:
+        by_lower.setdefault(c.lower(), c)
+    return [by_lower[m] for m in difflib.get_close_matches(name.lower(), list(by_lower), n=n, cutoff=cutoff)]
+
+
+def did_you_mean(matches: Iterable[str]) -> str:
+    """``"; did you mean 'a' or 'b'?"`` for a list of suggestions, ``""`` for none.
+
+    :param matches: suggestions, best first
+    :return: the text to append to an error message
+    """
+    quoted = [repr(m) for m in matches]
+    if not quoted:
+        return ""
+    return "; did you mean " + " or ".join(quoted) + "?"
+
+
+def require_real(value: object, where: str, valid: str = "") -> float:
+    """Check that a parameter value is a real number (``int``, ``float`` or a numpy number; not ``bool``, not
+    ``str``) and return it as a float. Does not check its range.
+
+    :param value: the value
+    :param where: the parameter's name, for the message (e.g. ``"WalkerStand.thigh_length"``)
+    :param valid: text describing the valid values, appended to the message
+    :return: ``float(value)``
+    :raises EnvSpecTypeError: (a ``TypeError`` and ``ValueError``) for any other type
+    """
+    if isinstance(value, (bool, np.bool_)) or not isinstance(value, numbers.Real):
+        hint = " (write the number itself, not a string)" if isinstance(value, (str, bytes)) else ""
+        raise EnvSpecTypeError(
+            f"{where} must be a real number (int or float), got {value!r} of type {type(value).__name__}{hint}"
+            + (f"; {valid}" if valid else "")
+        )
+    return float(value)
 
 
 @dataclass(frozen=True)
@@ -97,27 +150,43 @@ class ParamSpec:
         lo, hi = self.range_for(convention)
         return np.linspace(lo, hi, n)
 
-    def validate(self, value: object, task: str = "") -> float:
-        """Check a value: non-physical values raise, values outside the test range(s) warn. Never clips.
+    @property
+    def full_range(self) -> tuple[float, float]:
+        """``(lo, hi)`` covering the test ranges of both conventions (the range outside which values warn)."""
+        ranges = [self.test_range] + ([self.rwrl_range] if self.rwrl_range is not None else [])
+        return min(r[0] for r in ranges), max(r[1] for r in ranges)
 
-        :param value: the value to check
+    def valid_text(self) -> str:
+        """One line describing the valid values, for error messages.
+
+        :return: e.g. ``"valid values of thigh_length: > 0 (a length/size/mass), paper test range [0.1, 0.7]"``
+        """
+        lo, hi = self.full_range
+        kind = "> 0 (a length/size/mass)" if self.positive else ">= 0 (a coefficient)"
+        return f"valid values of {self.name}: {kind}, paper test range [{lo}, {hi}]"
+
+    def validate(self, value: object, task: str = "", warn_out_of_range: bool = True) -> float:
+        """Check a value: a non-number (``str``, ``bool``, ...) or a non-physical value raises, a value outside
+        the test range(s) warns. Never clips.
+
+        :param value: the value to check: an ``int``, ``float`` or numpy number (not ``bool``, not ``str``:
+            IDs are parsed to floats before they get here)
         :param task: task name, for the messages
+        :param warn_out_of_range: emit :class:`OutOfTestRangeWarning` outside the test range(s)
         :return: the value as a float
+        :raises EnvSpecTypeError: for a value that is not a real number
+        :raises EnvSpecError: for a non-finite or non-physical value
         """
         where = f"{task}.{self.name}" if task else self.name
-        try:
-            fvalue = float(value)  # type: ignore[arg-type]
-        except (TypeError, ValueError):
-            raise EnvSpecError(f"{where} must be a number, got {value!r}") from None
+        fvalue = require_real(value, where, self.valid_text())
         if not math.isfinite(fvalue):
             raise EnvSpecError(f"{where} must be finite, got {fvalue!r}")
         if self.positive and fvalue <= 0:
             raise EnvSpecError(f"{where} is a length/size/mass and must be > 0, got {fvalue!r}")
         if not self.positive and fvalue < 0:
             raise EnvSpecError(f"{where} is a coefficient and must be >= 0, got {fvalue!r}")
-        ranges = [self.test_range] + ([self.rwrl_range] if self.rwrl_range is not None else [])
-        lo, hi = min(r[0] for r in ranges), max(r[1] for r in ranges)
-        if not lo <= fvalue <= hi:
+        lo, hi = self.full_range
+        if warn_out_of_range and not lo <= fvalue <= hi:
             warnings.warn(
                 f"{where}={fvalue!r} is outside the paper's test range [{lo}, {hi}]; "
                 "allowed (not clipped), but results there are extrapolation",
@@ -173,15 +242,17 @@ class TaskSpec:
         for p in self.params.values():
             if name in (p.name, p.short):
                 return p
+        names = [n for p in self.params.values() for n in (p.name, p.short)]
+        hint = did_you_mean(close_matches(name, names, cutoff=0.6)) if isinstance(name, str) else ""
         raise EnvSpecError(
-            f"Task {self.name} has no parameter {name!r}; valid parameters: "
+            f"Task {self.name} has no parameter {name!r}{hint}; valid parameters: "
             + ", ".join(f"{p.name} (short '{p.short}')" for p in self.params.values())
         )
 
     def validate_params(self, params: Mapping[str, object]) -> dict[str, float]:
         """Validate a parameter mapping (full or short names) and return it keyed by full names, in canonical order.
 
-        :param params: name -> value
+        :param params: name -> value (real numbers: ``int``, ``float`` or numpy numbers, not ``bool`` or ``str``)
         :return: full name -> float value (only the given parameters)
         """
         out: dict[str, float] = {}
@@ -190,6 +261,49 @@ class TaskSpec:
             if p.name in out:
                 raise EnvSpecError(f"Parameter {p.name} of {self.name} given twice")
             out[p.name] = p.validate(value, self.name)
+        return {name: out[name] for name in self.params if name in out}
+
+    def merge_id_params(
+        self, params: Mapping[str, object], id_params: Mapping[str, float] | None
+    ) -> dict[str, float]:
+        """Validate an env's keyword parameters against the parameters its env ID fixes.
+
+        A registered perturbed ID (``UDUC/WalkerStand-thigh0.4-v0``) passes its values to the env both as
+        keywords and as ``id_params``; ``gymnasium.make(id, thigh_length=0.3)`` overwrites the keyword but
+        not ``id_params``, so the contradiction is seen here and refused (the env would otherwise simulate
+        0.3 under an ID that says 0.4). A keyword equal to the ID's value (at the ID's 5-digit precision,
+        :func:`canonical_value`) is accepted and the ID's value is used. The same parameter given twice (full
+        and short name) must have one value.
+
+        :param params: keyword parameters (full or short names) -> value
+        :param id_params: full name -> value of the parameters written in the env ID (``None``: no ID)
+        :return: full name -> float value of every given or ID-fixed parameter, in canonical order
+        :raises EnvSpecError: for a contradiction, a bad name or a bad value
+        """
+        fixed = {self.param(k).name: float(v) for k, v in (id_params or {}).items()}
+        out: dict[str, float] = {}
+        for key, value in params.items():
+            p = self.param(key)
+            fvalue = p.validate(value, self.name)
+            if p.name in fixed and canonical_value(fvalue) != fixed[p.name]:
+                rest = {k: v for k, v in fixed.items() if k != p.name}
+                with warnings.catch_warnings():  # the values were validated (and warned about) already
+                    warnings.simplefilter("ignore", OutOfTestRangeWarning)
+                    this_id = format_env_id(self, fixed)
+                    in_id = format_env_id(self, {**fixed, p.name: fvalue})
+                    free_id = format_env_id(self, rest)
+                raise EnvSpecError(
+                    f"{this_id} fixes {p.name}={format_value(fixed[p.name])}, but the keyword argument "
+                    f"{key}={value!r} contradicts it; give the value once: in the ID ({in_id!r}) or as a "
+                    f"keyword on an ID that leaves {p.name} free ({free_id!r}, {p.name}={value!r})"
+                )
+            if p.name in out and out[p.name] != fvalue:
+                raise EnvSpecError(
+                    f"Parameter {p.name} of {self.name} given twice with different values "
+                    f"({out[p.name]!r} and {key}={value!r}); give it once"
+                )
+            out[p.name] = fvalue
+        out.update(fixed)
         return {name: out[name] for name in self.params if name in out}
 
 
@@ -286,7 +400,34 @@ def get_task(task: str | TaskSpec) -> TaskSpec:
         for t in TASKS.values():
             if task == t.base_id:
                 return t
-    raise EnvSpecError(f"Unknown task {task!r}; {_valid_tasks_msg()}")
+    hint = did_you_mean(suggest_tasks(task)) if isinstance(task, str) else ""
+    raise EnvSpecError(f"Unknown task {task!r}{hint}; {_valid_tasks_msg()}")
+
+
+def suite_names() -> list[str]:
+    """Every name that resolves to a task: base IDs, base names and snake-case aliases.
+
+    :return: e.g. ``["UDUC/WalkerStand-v0", "WalkerStand", "walker_stand", ...]``
+    """
+    return [n for t in TASKS.values() for n in (t.base_id, t.name, t.alias)]
+
+
+def suggest_tasks(name: str, n: int = 3, cutoff: float = 0.7) -> list[str]:
+    """Suite names close to a mistyped task name or ID, at most one per task, best first.
+
+    :param name: e.g. ``"walker_stnd"``
+    :param n: at most this many suggestions
+    :param cutoff: minimum similarity (see :func:`close_matches`)
+    :return: e.g. ``["walker_stand"]`` (the closest spelling of each task: base ID, name or alias)
+    """
+    seen: set[str] = set()
+    out: list[str] = []
+    for match in close_matches(name, suite_names(), n=3 * len(TASKS), cutoff=cutoff):
+        task = get_task(match).name
+        if task not in seen:
+            seen.add(task)
+            out.append(match)
+    return out[:n]
 
 
 def format_value(value: float) -> str:
@@ -340,9 +481,11 @@ _PARAM_RE = re.compile(rf"-(?P<short>[a-z_]+)(?P<value>{_NUMBER})")
 def is_uduc_id(env_id: str) -> bool:
     """Whether an ID belongs to this suite (namespace ``UDUC/``, or a task name/alias).
 
-    :param env_id: any gymnasium ID or task name
+    :param env_id: any gymnasium ID or task name (anything else, e.g. an ``EnvSpec``, gives ``False``)
     :return: ``True`` when :func:`parse_env_id` should handle it
     """
+    if not isinstance(env_id, str):
+        return False
     if env_id.startswith(f"{NAMESPACE}/") or env_id in TASKS or env_id in TASK_ALIASES:
         return True
     match = _ID_RE.match(env_id)  # a suite ID without its namespace, e.g. "WalkerStand-thigh0.4-v0"
@@ -368,8 +511,15 @@ def parse_env_id(env_id: str) -> tuple[TaskSpec, dict[str, float]]:
             f"Malformed env ID {env_id!r}; expected '{NAMESPACE}/<Task>[-<param><value>]...-{VERSION}', "
             f"e.g. '{NAMESPACE}/WalkerStand-thigh0.4-{VERSION}'; {_valid_tasks_msg()}"
         )
-    spec = get_task(match.group("task"))
-    raw: dict[str, str] = {}
+    task = match.group("task")
+    if task not in TASKS:
+        matches = close_matches(task, TASKS)
+        suggestions = [env_id.replace(task, m, 1) for m in matches]
+        raise EnvSpecError(
+            f"Unknown task {task!r} in {env_id!r}{did_you_mean(suggestions)}; {_valid_tasks_msg()}"
+        )
+    spec = TASKS[task]
+    raw: dict[str, float] = {}
     for m in _PARAM_RE.finditer(match.group("params")):
         p = spec.param(m.group("short"))
         if p.short != m.group("short"):
@@ -378,7 +528,7 @@ def parse_env_id(env_id: str) -> tuple[TaskSpec, dict[str, float]]:
             )
         if p.name in raw:
             raise EnvSpecError(f"Parameter {p.short!r} appears twice in {env_id!r}")
-        raw[p.name] = m.group("value")
+        raw[p.name] = float(m.group("value"))  # the regex admits only numbers
     return spec, spec.validate_params(raw)
 
 

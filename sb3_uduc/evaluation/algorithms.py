@@ -14,25 +14,37 @@ from __future__ import annotations
 import importlib
 import inspect
 import io
+import json
 from collections.abc import Mapping, Sequence
 from dataclasses import dataclass, field
 from pathlib import Path
 from typing import Any
 
+import yaml
 from stable_baselines3.common.base_class import BaseAlgorithm
 
 __all__ = [
     "ALGORITHMS",
     "FALLBACK_SAC_KWARGS",
+    "SWEEP_OWNED_KWARGS",
     "AlgorithmSpec",
+    "ModelEnvMismatchError",
     "UnknownAlgorithmError",
+    "check_model_env",
+    "check_overrides",
     "detect_class",
     "get_algorithm",
     "load_model",
+    "override_keys",
     "resolve_hyperparams",
+    "saved_env_id",
     "validate_algorithms",
     "zoo_entry",
 ]
+
+
+class ModelEnvMismatchError(ValueError):
+    """A saved model whose observation/action spaces differ from the environment it is to be evaluated on."""
 
 
 class UnknownAlgorithmError(KeyError):
@@ -138,6 +150,83 @@ def _sac_init_params() -> set[str]:
     return set(inspect.signature(SAC.__init__).parameters) - {"self", "env"}
 
 
+#: Constructor arguments that the sweep sets itself (``--hyperparams`` may not): name -> what to use instead.
+SWEEP_OWNED_KWARGS: dict[str, str] = {
+    "seed": "the training seeds are --seeds / --seed-offset",
+    "verbose": "set by the sweep",
+    "device": "cells run on the CPU",
+    "n_timesteps": "use --timesteps",
+    "zoo_variant": "use --variant",
+    "zoo_conf": "the sweep reads the bundled zoo config",
+    "_init_setup_model": "internal",
+}
+
+
+def override_keys(algo: str) -> list[str]:
+    """The hyperparameters ``--hyperparams`` may set for one algorithm.
+
+    :param algo: registry name
+    :return: sorted names (``policy`` and the class's constructor arguments, less :data:`SWEEP_OWNED_KWARGS`
+        and the algorithm's fixed keyword arguments)
+    """
+    spec = get_algorithm(algo)
+    if spec.model_based:
+        from sb3_uduc.sac_with_model import SACWithModel
+
+        names = {"policy", *SACWithModel.valid_kwargs()}
+    else:
+        names = _sac_init_params()
+    return sorted(names - set(SWEEP_OWNED_KWARGS) - set(spec.fixed_kwargs))
+
+
+def check_overrides(overrides: Mapping[str, Any], algos: Sequence[str] | None = None) -> None:
+    """Refuse ``--hyperparams`` keys that no algorithm of the sweep takes (one error, with close matches).
+
+    A key that only some of ``algos`` take (e.g. ``ensemble_size`` in a sweep of ``nll`` and ``sac``) is
+    accepted: it applies to those (see :func:`resolve_hyperparams`).
+
+    :param overrides: the overrides
+    :param algos: the sweep's algorithms (default: all registered ones)
+    :raises ValueError: for a key set by the sweep itself, a key fixed by an algorithm's name
+        (``model_loss``), a key unknown to every registered algorithm, or one that none of ``algos`` takes
+    """
+    names = list(ALGORITHMS) if algos is None else [get_algorithm(a).name for a in algos]
+    owned = [k for k in overrides if k in SWEEP_OWNED_KWARGS]
+    if owned:
+        raise ValueError(
+            "hyperparameter(s) set by the sweep itself: "
+            + "; ".join(f"{k!r} ({SWEEP_OWNED_KWARGS[k]})" for k in owned)
+        )
+    fixed = {k: [a for a in ALGORITHMS if k in ALGORITHMS[a].fixed_kwargs] for k in overrides}
+    fixed = {k: v for k, v in fixed.items() if v}
+    if fixed:
+        details = "; ".join(
+            f"{k!r} is fixed by the algorithm name ("
+            + ", ".join(f"{a}: {ALGORITHMS[a].fixed_kwargs[k]!r}" for a in owners)
+            + ")"
+            for k, owners in fixed.items()
+        )
+        raise ValueError(f"{details}; choose the variants with --algos")
+    from sb3_uduc.config import describe_unknown
+
+    every = {a: set(override_keys(a)) for a in ALGORITHMS}
+    known = set().union(*every.values())
+    unknown = sorted(set(overrides) - known)
+    sweep_keys = sorted(set().union(*(every[a] for a in names)))
+    if unknown:
+        raise ValueError(
+            f"unknown hyperparameter(s) {describe_unknown(unknown, sweep_keys)}; valid for "
+            f"{', '.join(names)}: {', '.join(sweep_keys)}"
+        )
+    unused = sorted(set(overrides) - set(sweep_keys))
+    if unused:
+        takers = sorted({a for a in ALGORITHMS for k in unused if k in every[a]}, key=list(ALGORITHMS).index)
+        raise ValueError(
+            f"hyperparameter(s) {', '.join(map(repr, unused))} apply to none of this sweep's algorithms "
+            f"({', '.join(names)}); they are options of {', '.join(takers)}"
+        )
+
+
 def zoo_entry(env_id: str, variant: str | None) -> dict[str, Any] | None:
     """The zoo entry for an environment (a fresh dict), or ``None`` when there is none.
 
@@ -171,12 +260,20 @@ def resolve_hyperparams(
     :param algo: registry name
     :param env_id: nominal training environment ID (the zoo key)
     :param variant: zoo config variant (e.g. ``"paper"``); ``None`` = the un-suffixed (paper) entry (the presets name ``"cpu"`` or ``"paper"`` explicitly)
-    :param overrides: keyword arguments applied last (``--hyperparams``)
+    :param overrides: keyword arguments applied last (``--hyperparams``), checked and converted by
+        :func:`sb3_uduc.hyperparams.validate_hyperparams`; a key this algorithm does not take but another
+        registered one does (a model option for ``sac``) is skipped, an unknown key is refused
+        (:func:`check_overrides`)
     :param timesteps: training steps; ``None`` = the zoo entry's ``n_timesteps``
     :return: ``(kwargs, n_timesteps)``; ``kwargs`` includes ``policy`` and is JSON-serializable
     :raises ValueError: when no training length is known or an override is not accepted
     """
+    from sb3_uduc.hyperparams import validate_hyperparams
+
     spec = get_algorithm(algo)
+    overrides = dict(overrides or {})
+    check_overrides(overrides)
+    overrides = validate_hyperparams(overrides, where="hyperparameter overrides")
     zoo = zoo_entry(env_id, variant)
     if zoo is None:
         if spec.model_based:
@@ -192,10 +289,10 @@ def resolve_hyperparams(
     if not spec.model_based:
         allowed = _sac_init_params()
         kwargs = {k: v for k, v in kwargs.items() if k in allowed}
-    for key, value in (overrides or {}).items():
-        if not spec.model_based and key not in _sac_init_params():
-            continue  # model-specific override: meaningless for plain SAC
-        kwargs[key] = value
+    accepted = set(override_keys(spec.name))
+    for key, value in overrides.items():
+        if key in accepted:  # else an option of another algorithm (a model option for plain SAC)
+            kwargs[key] = value
     if timesteps is not None:
         n_timesteps = timesteps
     if n_timesteps is None:
@@ -243,3 +340,94 @@ def load_model(class_path: str, source: str | Path | bytes) -> BaseAlgorithm:
     cls = getattr(importlib.import_module(module_name), class_name)
     stream: Any = io.BytesIO(source) if isinstance(source, bytes) else source
     return cls.load(stream, device="cpu")
+
+
+class _RunFileLoader(yaml.SafeLoader):
+    """``yaml.safe_load`` plus rl_zoo3's ``args.yml`` tags (OrderedDict, tuple); other Python tags -> None."""
+
+
+def _ordered_dict(loader: yaml.SafeLoader, node: yaml.Node) -> dict[Any, Any]:
+    args = loader.construct_sequence(node, deep=True)  # type: ignore[arg-type]
+    return dict(args[0]) if args else {}
+
+
+_RunFileLoader.add_constructor("tag:yaml.org,2002:python/object/apply:collections.OrderedDict", _ordered_dict)
+_RunFileLoader.add_constructor(
+    "tag:yaml.org,2002:python/tuple",
+    lambda loader, node: tuple(loader.construct_sequence(node, deep=True)),  # type: ignore[arg-type]
+)
+_RunFileLoader.add_multi_constructor("tag:yaml.org,2002:python/", lambda loader, suffix, node: None)
+
+
+def _read_run_file(path: Path) -> Any:
+    try:
+        text = path.read_text()
+        return json.loads(text) if path.suffix == ".json" else yaml.load(text, Loader=_RunFileLoader)
+    except (OSError, ValueError, yaml.YAMLError):
+        return None
+
+
+def saved_env_id(model_path: str | Path) -> tuple[str, Path] | None:
+    """The environment a saved model was trained on, read from the files its run wrote next to it.
+
+    Looked up, in order: ``config.yml`` / ``results.json`` in the same folder (``python -m sb3_uduc train``),
+    ``<folder>/<zip name>/args.yml`` (rl_zoo3 / ``python -m sb3_uduc.zoo``), and ``../sweep.json`` for a
+    sweep's ``models/<algo>-seed<N>.zip``.
+
+    :param model_path: path of the ``.zip``
+    :return: ``(env ID, the file that names it)``, or ``None`` when no such file names one
+    """
+    path = Path(model_path)
+    folder = path.parent
+    candidates: list[tuple[Path, Sequence[str]]] = [
+        (folder / "config.yml", ("env",)),
+        (folder / "results.json", ("env",)),
+        (folder / path.stem / "args.yml", ("env",)),
+    ]
+    if folder.name == "models":
+        candidates.append((folder.parent / "sweep.json", ("fingerprint", "env_id")))
+    for file, keys in candidates:
+        if not file.is_file():
+            continue
+        value: Any = _read_run_file(file)
+        for key in keys:
+            value = value.get(key) if isinstance(value, Mapping) else None
+        if isinstance(value, str) and value:
+            return value, file
+    return None
+
+
+def check_model_env(model_path: str | Path, env_id: str) -> None:
+    """Check that a saved model's observation and action spaces are those of ``env_id`` (once, up front).
+
+    :param model_path: path of the ``.zip``
+    :param env_id: the environment it is to be evaluated on (its perturbed variants have the same spaces)
+    :raises ModelEnvMismatchError: when a space differs; the message shows both and says what to pass
+    :raises ValueError: when the file is not a Stable-Baselines3 model zip
+    """
+    from stable_baselines3.common.save_util import load_from_zip_file
+
+    from sb3_uduc.envs import make_env
+
+    try:
+        data, _, _ = load_from_zip_file(model_path, device="cpu", load_data=True, print_system_info=False)
+    except Exception as exc:  # zipfile / pickle / json errors of a file that is not a model
+        raise ValueError(f"--model {model_path}: not a Stable-Baselines3 model zip ({exc})") from exc
+    obs_space, act_space = (data or {}).get("observation_space"), (data or {}).get("action_space")
+    env = make_env(env_id)
+    try:
+        mismatch = [
+            f"{what} space: model {mine}, env {theirs}"
+            for what, mine, theirs in (
+                ("observation", obs_space, env.observation_space),
+                ("action", act_space, env.action_space),
+            )
+            if mine is not None and mine != theirs
+        ]
+    finally:
+        env.close()
+    if mismatch:
+        raise ModelEnvMismatchError(
+            f"--model {model_path} was not trained on {env_id}: {'; '.join(mismatch)}. "
+            "Pass the --env it was trained on"
+        )

@@ -5,6 +5,7 @@ Examples::
     python -m sb3_uduc eval                                   # the small default sweep (make eval)
     python -m sb3_uduc eval --task walker_walk --algos nll l2 fdiv uduc --seeds 5 --episodes 100 --config paper
     python -m sb3_uduc eval --model my_sac.zip --env UDUC/WalkerStand-v0 --episodes 10
+    python -m sb3_uduc eval --model logs/sac/UDUC_WalkerStand-v0_0/model.zip   # env from the run's config.yml
     python -m sb3_uduc eval --list                            # tasks, parameters, algorithms, presets
 """
 
@@ -40,16 +41,19 @@ def build_parser() -> argparse.ArgumentParser:
     :return: the parser
     """
     from sb3_uduc.evaluation.backends import BACKENDS
+    from sb3_uduc.train import DefaultsHelpFormatter
 
     p = argparse.ArgumentParser(
         prog="python -m sb3_uduc eval",
         description="Robustness sweep: train each algorithm on the nominal task, evaluate it on perturbed "
         "tasks (Table 1 grids), report Robust-AUC. " + _DEFAULT_HELP,
-        formatter_class=argparse.ArgumentDefaultsHelpFormatter,
+        formatter_class=DefaultsHelpFormatter,
     )
     what = p.add_argument_group("what to run (unset = the --config preset's value)")
     what.add_argument(
-        "--config", default="default", help="preset: default, paper, tiny, or a .yml of SweepConfig fields"
+        "--config",
+        default="default",
+        help="preset (default, paper, tiny) or a .yml of SweepConfig fields; default: the default preset",
     )
     what.add_argument(
         "--task",
@@ -84,7 +88,8 @@ def build_parser() -> argparse.ArgumentParser:
         nargs="+",
         default=(),
         metavar="KEY=VALUE",
-        help="override zoo hyperparameters (YAML values), e.g. learning_starts=500",
+        help="override hyperparameters (YAML values), e.g. learning_starts=500; merged into the preset's, "
+        "each algorithm takes the keys it accepts (model options do not apply to sac)",
     )
     what.add_argument("--eval-seed", type=int, default=None, help="base of the evaluation seeds")
     what.add_argument(
@@ -96,7 +101,10 @@ def build_parser() -> argparse.ArgumentParser:
     own = p.add_argument_group("evaluate your own model instead of training")
     own.add_argument("--model", default=None, help="path of a saved SAC / SACWithModel .zip")
     own.add_argument(
-        "--env", default=None, help="the environment the model was trained on (e.g. UDUC/WalkerStand-v0)"
+        "--env",
+        default=None,
+        help="the environment the model was trained on (e.g. UDUC/WalkerStand-v0); default: read from the "
+        "run's files next to the zip (config.yml / results.json of `train`, rl_zoo3's args.yml, sweep.json)",
     )
     own.add_argument("--model-class", default="auto", help="'auto' (read from the zip) or module:Class")
     run = p.add_argument_group("how to run")
@@ -174,28 +182,43 @@ def main(argv: Sequence[str] | None = None) -> int:
     if args.list:
         _list(console)
         return 0
-    from sb3_uduc.evaluation.algorithms import UnknownAlgorithmError
+    from sb3_uduc.evaluation.algorithms import ModelEnvMismatchError, UnknownAlgorithmError, saved_env_id
     from sb3_uduc.evaluation.sweep import (
         SweepLockedError,
         SweepMismatchError,
         UnknownPresetError,
+        effective_hyperparams,
+        hyperparams_rich_table,
         make_config,
         make_plan,
         robust_auc_rich_table,
         run_sweep,
         sweep_fingerprint,
     )
+    from sb3_uduc.hyperparams import validate_hyperparams
     from sb3_uduc.train import parse_hyperparams
 
     try:
-        if args.model is not None and args.env is None:
-            raise ValueError("--model needs --env (the environment it was trained on)")
+        env_id = args.env
+        if args.model is not None and env_id is None:
+            found = saved_env_id(args.model)
+            if found is None:
+                raise ValueError(
+                    "--model needs --env (the environment it was trained on): no run files next to "
+                    f"{args.model} name it (config.yml / results.json of `train`, <name>/args.yml of rl_zoo3, "
+                    "../sweep.json of a sweep)"
+                )
+            env_id = found[0]
+            console.print(f"--env {env_id} (from {found[1]})")
         if args.env is not None and args.model is None:
             raise ValueError("--env is for --model; to train on a task use --task")
+        hyperparams = None
+        if args.hyperparams:
+            hyperparams = validate_hyperparams(parse_hyperparams(args.hyperparams), where="--hyperparams")
         seeds = None if args.seeds is None else tuple(range(args.seed_offset, args.seed_offset + args.seeds))
         cfg = make_config(
             args.config,
-            task=args.task if args.env is None else args.env,
+            task=args.task if env_id is None else env_id,
             algos=args.algos,
             seeds=seeds if args.model is None else (0,),
             episodes=args.episodes,
@@ -203,14 +226,15 @@ def main(argv: Sequence[str] | None = None) -> int:
             params=args.params,
             timesteps=args.timesteps,
             zoo_variant=args.variant,
-            hyperparams=parse_hyperparams(args.hyperparams) if args.hyperparams else None,
+            hyperparams=hyperparams,
             eval_seed=args.eval_seed,
             range_convention=args.range_convention,
             model_path=args.model,
             model_class=args.model_class if args.model else None,
-            env_id=args.env,
+            env_id=env_id,
         )
-        out = Path(args.out) if args.out else _default_out(cfg, sweep_fingerprint(make_plan(cfg)))
+        plan = make_plan(cfg)
+        out = Path(args.out) if args.out else _default_out(cfg, sweep_fingerprint(plan))
         if args.workers < 1:
             raise ValueError(f"--workers must be >= 1, got {args.workers}")
     except (ValueError, UnknownAlgorithmError, UnknownPresetError, FileNotFoundError) as exc:
@@ -223,6 +247,8 @@ def main(argv: Sequence[str] | None = None) -> int:
         f"{len(cfg.params) or 'all'} parameter(s), {cfg.episodes} episodes; backend {args.backend} "
         f"({args.workers} workers); results in {out}"
     )
+    if plan.train:
+        console.print(hyperparams_rich_table(effective_hyperparams(plan), plan.labels, list(cfg.hyperparams)))
     start = time.perf_counter()
     try:
         result = run_sweep(
@@ -235,7 +261,7 @@ def main(argv: Sequence[str] | None = None) -> int:
             progress=not args.no_progress,
             console=console,
         )
-    except (SweepMismatchError, SweepLockedError, ImportError) as exc:
+    except (SweepMismatchError, SweepLockedError, ModelEnvMismatchError, ImportError) as exc:
         console.print(f"[red]error:[/red] {exc}")
         return 2
     from sb3_uduc.envs import get_task

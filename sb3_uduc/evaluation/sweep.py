@@ -35,7 +35,13 @@ from sb3_uduc.evaluation.aggregate import (
     atomic_write_text,
     format_csv,
 )
-from sb3_uduc.evaluation.algorithms import get_algorithm, resolve_hyperparams, validate_algorithms
+from sb3_uduc.evaluation.algorithms import (
+    check_model_env,
+    check_overrides,
+    get_algorithm,
+    resolve_hyperparams,
+    validate_algorithms,
+)
 from sb3_uduc.evaluation.backends import make_backend
 from sb3_uduc.evaluation.cells import CellStore, atomic_write_bytes, cell_key, eval_seed
 
@@ -48,6 +54,8 @@ __all__ = [
     "SweepPlan",
     "SweepResult",
     "UnknownPresetError",
+    "effective_hyperparams",
+    "hyperparams_rich_table",
     "make_config",
     "make_plan",
     "robust_auc_rich_table",
@@ -84,7 +92,9 @@ class SweepConfig:
     :param params: perturbed parameters (full or short names); empty = all of the task's
     :param timesteps: training steps per training cell; ``None`` = the zoo config's ``n_timesteps``
     :param zoo_variant: zoo config variant (``None`` = the CPU-sized default entry, ``"paper"`` = Table 4)
-    :param hyperparams: constructor keyword arguments overriding the zoo config (all algorithms)
+    :param hyperparams: constructor keyword arguments overriding the zoo config (each algorithm takes the keys
+        it accepts: model options do not apply to ``sac``); explicit ``hyperparams`` given to
+        :func:`make_config` are merged into the preset's
     :param eval_seed: base of the per-cell evaluation seeds
     :param range_convention: test-range convention of :meth:`sb3_uduc.envs.ParamSpec.test_grid`
     :param model_path: evaluate this saved model instead of training (then ``algos``/``seeds`` are ignored)
@@ -152,6 +162,16 @@ PRESETS: dict[str, dict[str, Any]] = {
 }
 
 
+def _hyperparams_of(values: Mapping[str, Any], where: str) -> dict[str, Any]:
+    """The ``hyperparams`` mapping of a preset / config file / override, checked and converted."""
+    from sb3_uduc.hyperparams import validate_hyperparams
+
+    raw = values.get("hyperparams") or {}
+    if not isinstance(raw, Mapping):
+        raise ValueError(f"{where}: hyperparams must be a mapping of hyperparameters, got {raw!r}")
+    return validate_hyperparams(raw, where=where)
+
+
 def _load_preset(name: str) -> dict[str, Any]:
     if name in PRESETS:
         return dict(PRESETS[name])
@@ -162,7 +182,17 @@ def _load_preset(name: str) -> dict[str, Any]:
         data = yaml.safe_load(path.read_text()) or {}
         if not isinstance(data, dict):
             raise ValueError(f"{path}: a sweep config must be a mapping of SweepConfig fields")
-        base = dict(PRESETS[data.pop("base", "default")])
+        base_name = data.pop("base", "default")
+        if base_name not in PRESETS:
+            raise UnknownPresetError(
+                f"{path}: unknown base preset {base_name!r}; valid presets: {', '.join(PRESETS)}"
+            )
+        base = dict(PRESETS[base_name])
+        if "hyperparams" in data:  # merged into the base preset's, like explicit overrides
+            data["hyperparams"] = {
+                **base.get("hyperparams", {}),
+                **_hyperparams_of(data, f"sweep config {path}"),
+            }
         base.update(data)
         return base
     raise UnknownPresetError(
@@ -175,14 +205,28 @@ def make_config(preset: str = "default", **overrides: Any) -> SweepConfig:
 
     :param preset: a :data:`PRESETS` name or a YAML file of :class:`SweepConfig` fields (optionally
         ``base: <preset>``)
-    :param overrides: :class:`SweepConfig` fields; ``None`` values are ignored (= keep the preset's)
+    :param overrides: :class:`SweepConfig` fields; ``None`` values are ignored (= keep the preset's);
+        ``hyperparams`` are merged into the preset's (a key given here replaces the preset's value)
     :return: the validated configuration
     :raises UnknownPresetError: unknown preset
-    :raises ValueError: unknown task/parameter (:class:`sb3_uduc.envs.EnvSpecError`), bad counts
+    :raises ValueError: unknown task/parameter (:class:`sb3_uduc.envs.EnvSpecError`), bad counts, hyperparameters
+        that no algorithm of the sweep takes or invalid values
+        (:class:`~sb3_uduc.hyperparams.HyperparameterError`), ``hyperparams`` together with ``model_path``
     :raises sb3_uduc.evaluation.algorithms.UnknownAlgorithmError: unknown algorithm
     """
     values = _load_preset(preset)
-    values.update({k: v for k, v in overrides.items() if v is not None})
+    given = {k: v for k, v in overrides.items() if v is not None}
+    explicit: dict[str, Any] = {}
+    if "hyperparams" in values:
+        values["hyperparams"] = _hyperparams_of(values, f"sweep config {preset!r}")
+    if "hyperparams" in given:
+        if given.get("model_path") or values.get("model_path"):
+            raise ValueError(
+                "hyperparams are for training; --model evaluates a saved model as it is (drop --hyperparams)"
+            )
+        explicit = _hyperparams_of(given, "hyperparams override")
+        given["hyperparams"] = {**values.get("hyperparams", {}), **explicit}  # merge, key by key
+    values.update(given)
     valid = set(SweepConfig.__dataclass_fields__)
     unknown = sorted(set(values) - valid)
     if unknown:
@@ -207,6 +251,9 @@ def make_config(preset: str = "default", **overrides: Any) -> SweepConfig:
         raise ValueError(f"timesteps must be >= 1, got {cfg.timesteps}")
     if cfg.model_path and not Path(cfg.model_path).is_file():
         raise FileNotFoundError(f"--model {cfg.model_path!r}: no such file")
+    if not cfg.model_path:
+        check_overrides(explicit, algos)  # an explicit key is taken by one of this sweep's algorithms
+        check_overrides(cfg.hyperparams)  # the preset's by some algorithm (no typos)
     return replace(cfg, task=task.name, params=params, algos=algos, seeds=tuple(int(s) for s in cfg.seeds))
 
 
@@ -325,6 +372,55 @@ def make_plan(config: SweepConfig) -> SweepPlan:
     return SweepPlan(config, task, nominal_env_id, nominal, grid, algos, train, evals, labels)
 
 
+def effective_hyperparams(plan: SweepPlan) -> dict[str, dict[str, Any]]:
+    """The hyperparameters each algorithm of the sweep is trained with (zoo entry + fixed + overrides).
+
+    :param plan: the sweep plan
+    :return: ``{algo: {"n_timesteps": ..., "policy": ..., **kwargs}}`` (empty for a user model)
+    """
+    out: dict[str, dict[str, Any]] = {}
+    for payload in plan.train.values():
+        if payload["algo"] not in out:
+            out[payload["algo"]] = {"n_timesteps": payload["timesteps"], **payload["kwargs"]}
+    return json.loads(json.dumps(out, default=str))
+
+
+def hyperparams_rich_table(
+    hyperparams: Mapping[str, Mapping[str, Any]],
+    labels: Mapping[str, str] | None = None,
+    overridden: Sequence[str] = (),
+) -> Any:
+    """The effective hyperparameters as a ``rich`` table: one row per key, one column per algorithm.
+
+    :param hyperparams: :func:`effective_hyperparams`
+    :param labels: algorithm -> column title (default: the algorithm name)
+    :param overridden: keys set by the preset's or the command line's ``hyperparams`` (marked with ``*``)
+    :return: a :class:`rich.table.Table`
+    """
+    from rich.table import Table
+
+    table = Table(
+        title="effective hyperparameters",
+        caption="* set by hyperparams (preset or --hyperparams); - not taken by the algorithm",
+    )
+    table.add_column("hyperparameter", no_wrap=True)
+    algos = list(hyperparams)
+    for algo in algos:
+        name = (labels or {}).get(algo, algo)
+        table.add_column(name if name == algo else f"{algo} ({name})")
+    keys = list(dict.fromkeys(k for algo in algos for k in hyperparams[algo]))
+    for key in keys:
+        cells = []
+        for algo in algos:
+            if key not in hyperparams[algo]:
+                cells.append("[dim]-[/dim]")
+                continue
+            value = hyperparams[algo][key]
+            cells.append(value if isinstance(value, str) else json.dumps(value, default=str))
+        table.add_row(f"{key} *" if key in overridden else key, *cells)
+    return table
+
+
 def sweep_fingerprint(plan: SweepPlan) -> dict[str, Any]:
     """Settings that change the content of cells (algorithms, seeds and parameters may be added later).
 
@@ -377,7 +473,7 @@ def _check_folder(out: Path, plan: SweepPlan, store: CellStore) -> None:
                 f"{out}: training cell {key} is recorded as finished but {row['model']} is missing; "
                 "restore it or delete its line from cells.jsonl"
             )
-    meta = {"fingerprint": fp, "config": plan.config.to_dict()}
+    meta = {"fingerprint": fp, "config": plan.config.to_dict(), "hyperparams": effective_hyperparams(plan)}
     atomic_write_text(meta_path, json.dumps(meta, indent=2, sort_keys=True) + "\n")
 
 
@@ -548,7 +644,10 @@ def run_sweep(
     :param max_cells: stop after this many cells have finished in this call (resume drills, tests)
     :param progress: show a rich progress display
     :param console: a :class:`rich.console.Console` (default: a new one)
-    :return: what happened; the tables are also in ``out``
+    :return: what happened; the tables are also in ``out``; ``out/sweep.json`` records the settings and the
+        effective hyperparameters of every algorithm
+    :raises sb3_uduc.evaluation.algorithms.ModelEnvMismatchError: a user model (``model_path``) whose spaces
+        are not the environment's
     """
     from rich.console import Console
 
@@ -557,6 +656,8 @@ def run_sweep(
     out = Path(out).resolve()
     out.mkdir(parents=True, exist_ok=True)
     plan = make_plan(config)
+    if config.model_path:  # once, up front (not once per evaluation cell)
+        check_model_env(config.model_path, plan.nominal_env_id)
     with _folder_lock(out):
         for stale in out.glob("models/.*.tmp"):  # a model write cut by a kill
             stale.unlink()

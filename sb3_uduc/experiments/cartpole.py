@@ -3,7 +3,7 @@
 One command reproduces the three results and writes PNGs + CSVs into ``--out`` (default ``results/cartpole``)::
 
     python -m sb3_uduc cartpole            # default size (about 20 min on 2 idle cores)
-    python -m sb3_uduc cartpole --quick    # ~1 min smoke run
+    python -m sb3_uduc cartpole --quick    # smoke test, ~10 s: checks that everything runs, numbers meaningless
 
 1. **Learned parameters** (``learned_params.png/.csv``, ``mismatch.csv``): the B = 9 learned ``(m_b, l_b)`` of
    every method and seed over a heat map of the prediction mismatch
@@ -175,7 +175,10 @@ class StudyConfig:
 
     @classmethod
     def quick(cls, **overrides: Any) -> StudyConfig:
-        """A ~1 minute smoke configuration (tiny CEM, short episodes, 3-point grids).
+        """A smoke-test configuration (~10 s on 2 cores: tiny CEM, 15-step episodes, 3-point grids).
+
+        It checks that the whole study runs and writes every output; its numbers mean nothing: 15-step
+        (0.3 s) episodes are too short to tell the methods apart, every method gets Robust-AUC 1.000.
 
         :param overrides: fields to change
         :return: the config
@@ -852,27 +855,80 @@ def _print_summary(console: Any, summary: dict[str, Any], out: Path) -> None:
 
 # --------------------------------------------------------------------------------------------- CLI
 def _parser() -> argparse.ArgumentParser:
+    d, q = StudyConfig(), StudyConfig.quick()
+
+    def ints(values: Sequence[int]) -> str:
+        return " ".join(str(v) for v in values)
+
     p = argparse.ArgumentParser(
         prog="python -m sb3_uduc cartpole",
-        description="The paper's cart-pole study (Fig. 6 and 7): physics-parameter ensembles + CEM-MPC.",
-    )
-    p.add_argument("--quick", action="store_true", help="tiny smoke configuration (~1 minute)")
-    p.add_argument("--out", type=Path, default=Path("results/cartpole"), help="output folder")
-    p.add_argument("--seeds", type=int, nargs="+", help="training seeds (default 0 1; RESULTS.md used 0 1 2)")
-    p.add_argument("--episodes", type=int, help="evaluation episodes per seed and tested value (default 1)")
-    p.add_argument("--grid-points", type=int, help="tested values per parameter (default 20)")
-    p.add_argument("--methods", nargs="+", choices=METHODS, help="compared methods")
-    p.add_argument("--tau", type=float, help="UDUC temperature of the main comparison (default 1)")
-    p.add_argument("--epochs", type=int, help="passes over the data per model update (default 50)")
-    p.add_argument(
-        "--noise-std", type=float, help=f"process noise std of the task and the model (default {NOISE_STD})"
+        description="The paper's cart-pole study (Fig. 6 and 7): physics-parameter ensembles + CEM-MPC. "
+        "The default size takes about 20 min on 2 idle cores; defaults below are those of the full study, "
+        "with the --quick value where it differs.",
     )
     p.add_argument(
-        "--nll-reduction", choices=("mean", "sum"), help="NLL reduction over the state dims (default mean)"
+        "--quick",
+        action="store_true",
+        help=f"smoke test, not a result: {len(q.seeds)} seed, {q.grid_points} tested values per parameter, "
+        f"{q.train_steps} training steps, {q.episode_steps}-step episodes, a tiny CEM; checks in about 10 s that "
+        f"the study runs and writes every output. Its Robust-AUCs mean nothing: {q.episode_steps}-step "
+        "episodes are too short to tell the methods apart (every method gets 1.000)",
+    )
+    p.add_argument(
+        "--out", type=Path, default=Path("results/cartpole"), help="output folder (default: %(default)s)"
+    )
+    p.add_argument(
+        "--seeds",
+        type=int,
+        nargs="+",
+        help=f"training seeds (default: {ints(d.seeds)}; --quick: {ints(q.seeds)}; RESULTS.md also has 0 1 2)",
+    )
+    p.add_argument(
+        "--episodes",
+        type=int,
+        help=f"evaluation episodes per seed and tested value (default: {d.eval_episodes})",
+    )
+    p.add_argument(
+        "--grid-points",
+        type=int,
+        help=f"tested values per parameter (default: {d.grid_points}; --quick: {q.grid_points})",
+    )
+    p.add_argument(
+        "--methods",
+        nargs="+",
+        choices=METHODS,
+        help=f"compared methods (default: all: {' '.join(d.methods)})",
+    )
+    p.add_argument(
+        "--tau", type=float, help=f"UDUC temperature of the main comparison (default: {d.uduc_tau:g})"
+    )
+    p.add_argument(
+        "--epochs",
+        type=int,
+        help=f"passes over the data per model update (default: {d.epochs}; --quick: {q.epochs})",
+    )
+    p.add_argument(
+        "--noise-std",
+        type=float,
+        help=f"process noise std of the task and the model (default: {d.noise_std:g})",
+    )
+    p.add_argument(
+        "--nll-reduction",
+        choices=("mean", "sum"),
+        help=f"NLL reduction over the state dims (default: {d.nll_reduction})",
     )
     p.add_argument("--no-ablations", action="store_true", help="skip the Fig. 7 ablations")
-    p.add_argument("--ablation-seeds", type=int, nargs="+", help="seeds of the ablations (default 0)")
-    p.add_argument("--workers", type=int, help="worker processes (default 2; 1 = no pool)")
+    p.add_argument(
+        "--ablation-seeds",
+        type=int,
+        nargs="+",
+        help=f"seeds of the ablations (default: {ints(d.ablation_seeds)})",
+    )
+    p.add_argument(
+        "--workers",
+        type=int,
+        help=f"worker processes (default: {d.workers}; --quick: {q.workers}; 1 = no pool)",
+    )
     return p
 
 
