@@ -6,8 +6,16 @@ Example (the CPU-sized walker entry, MBPO + UDUC)::
 
 Writes into ``<log-folder>/<algo>/<env>_<seed>/``: ``model.zip``, ``config.yml`` (the resolved
 hyperparameters), ``monitor.csv`` (training episodes), ``progress.csv`` (SB3 logger: ``model/*``, ``train/*``,
-``rollout/*``), tensorboard event files when tensorboard is installed, and ``results.json`` (final
-evaluation, wall time and its breakdown).
+``rollout/*``), tensorboard event files when tensorboard is installed, ``results.json`` (final evaluation,
+wall time and its breakdown) and, every ``--save-freq`` env steps, a checkpoint (``checkpoint.zip``, its
+replay buffer and, for SACWithModel, its synthetic buffer; each replaced atomically by the next).
+
+Run folders are never overwritten: when ``<env>_<seed>`` already holds a run, the next free
+``<env>_<seed>_<k>`` (k = 2, 3, ...) is used and printed. ``--resume RUN_FOLDER`` continues an interrupted
+run from its checkpoint (model, replay buffers, schedule) to the ``n_timesteps`` in its ``config.yml``, with
+SB3's resume semantics (``learn(reset_num_timesteps=False)``; the env is reset). The final evaluation plays
+``--eval-episodes`` deterministic episodes on an env seeded with ``EVAL_SEED_OFFSET + seed``, so identical
+models get identical scores.
 """
 
 from __future__ import annotations
@@ -22,6 +30,7 @@ from pathlib import Path
 from typing import Any
 
 import yaml
+from stable_baselines3.common.callbacks import BaseCallback
 
 from sb3_uduc.allocator import tune_malloc_from_env
 
@@ -41,6 +50,13 @@ __all__ = [
 class TrainConfigError(ValueError):
     """The command line, zoo entry or env ID is invalid (raised before training starts)."""
 
+
+#: The final evaluation's env is seeded with ``EVAL_SEED_OFFSET + --seed`` (apart from the training seeds).
+EVAL_SEED_OFFSET = 10_000
+
+#: File names of the rolling checkpoint inside a run folder.
+CHECKPOINT_ZIP = "checkpoint.zip"
+CHECKPOINT_BUFFER = "checkpoint_replay_buffer.pkl"
 
 #: ``--algo`` choices: the model-based learner and plain SAC with the same entry's SAC settings.
 ALGOS: tuple[str, ...] = ("sac_with_model", "sac")
@@ -147,7 +163,23 @@ def build_parser() -> argparse.ArgumentParser:
         description="Train SACWithModel (MBPO + nll/l2/fdiv/uduc ensemble loss) or SAC from a zoo config.",
         formatter_class=DefaultsHelpFormatter,
     )
-    p.add_argument("--env", required=True, help="env ID, e.g. UDUC/WalkerStand-v0 (perturbed IDs allowed)")
+    p.add_argument(
+        "--env",
+        default=None,
+        help="env ID, e.g. UDUC/WalkerStand-v0 (perturbed IDs allowed); required unless --resume",
+    )
+    p.add_argument(
+        "--resume",
+        default=None,
+        metavar="RUN_FOLDER",
+        help="continue the run in RUN_FOLDER from its checkpoint (its config.yml fixes env, algo and steps)",
+    )
+    p.add_argument(
+        "--save-freq",
+        type=int,
+        default=None,
+        help="env steps between checkpoints, 0: none (default: a tenth of the run, at least 1000)",
+    )
     p.add_argument(
         "--conf", default=None, help="zoo YAML (default: the bundled zoo_configs/sac_with_model.yml)"
     )
@@ -190,7 +222,10 @@ def check_args(args: argparse.Namespace) -> None:
     :param args: parsed :func:`build_parser` arguments
     :raises ValueError: naming the option, the value and what it accepts
     """
+    if args.env is None and args.resume is None:
+        raise ValueError("--env is required (or --resume RUN_FOLDER to continue a run)")
     bounds = (
+        ("--save-freq", args.save_freq, 0),
         ("-n/--n-timesteps", args.n_timesteps, 1),
         ("--seed", args.seed, 0),
         ("--eval-episodes", args.eval_episodes, 0),
@@ -228,6 +263,7 @@ def run(args: argparse.Namespace) -> dict[str, Any]:
     from stable_baselines3.common.evaluation import evaluate_policy
     from stable_baselines3.common.logger import configure
     from stable_baselines3.common.monitor import Monitor
+    from stable_baselines3.common.vec_env import DummyVecEnv
 
     from sb3_uduc.envs import make_env
 
@@ -235,10 +271,11 @@ def run(args: argparse.Namespace) -> dict[str, Any]:
     try:
         check_args(args)
         torch.set_num_threads(int(args.threads))
-        model, n_timesteps, run_dir = _setup(args)
+        model, n_timesteps, run_dir = _resume(args) if args.resume is not None else _setup(args)
     except (KeyError, ValueError, TypeError, FileNotFoundError) as exc:
         msg = str(exc.args[0]) if isinstance(exc, KeyError) and exc.args else str(exc)
         raise TrainConfigError(msg) from exc
+    done = int(model.num_timesteps)
     formats = ["csv"] + (["stdout"] if args.verbose else [])
     has_tb = importlib.util.find_spec("tensorboard") is not None
     if has_tb:
@@ -247,11 +284,18 @@ def run(args: argparse.Namespace) -> dict[str, Any]:
     console.print(
         f"[bold]{args.algo}[/bold] on [cyan]{args.env}[/cyan] for {n_timesteps} steps "
         f"(variant {args.variant or 'paper'}, seed {args.seed}) -> {run_dir}"
+        + (f"  [yellow]resumed at step {done}[/yellow]" if done else "")
         + ("" if has_tb else "  [dim](tensorboard not installed: csv logs only)[/dim]")
     )
+    save_freq = args.save_freq if args.save_freq is not None else max(1000, n_timesteps // 10)
+    callback = RunCheckpoint(run_dir, save_freq) if save_freq > 0 else None
     t0 = time.perf_counter()
     model.learn(
-        total_timesteps=n_timesteps, log_interval=args.log_interval, progress_bar=not args.no_progress
+        total_timesteps=n_timesteps - done,
+        callback=callback,
+        log_interval=args.log_interval,
+        progress_bar=not args.no_progress,
+        reset_num_timesteps=done == 0,
     )
     wall = time.perf_counter() - t0
     model.dump_logs()  # a last row with the final model/* and train/* values
@@ -269,8 +313,11 @@ def run(args: argparse.Namespace) -> dict[str, Any]:
         "wall_time_s": wall,
         "timings": timings,
     }
+    if done:
+        results["resumed_at"] = done
     if args.eval_episodes > 0:
-        eval_env = Monitor(make_env(args.env))
+        eval_env = DummyVecEnv([lambda: Monitor(make_env(args.env))])
+        eval_env.seed(EVAL_SEED_OFFSET + int(args.seed))
         mean, std = evaluate_policy(model, eval_env, n_eval_episodes=args.eval_episodes, deterministic=True)
         assert isinstance(mean, float) and isinstance(std, float)
         results.update(
@@ -278,6 +325,7 @@ def run(args: argparse.Namespace) -> dict[str, Any]:
                 "eval_mean_return": float(mean),
                 "eval_std_return": float(std),
                 "eval_episodes": args.eval_episodes,
+                "eval_seed": EVAL_SEED_OFFSET + int(args.seed),
             }
         )
     (run_dir / "results.json").write_text(json.dumps(results, indent=2))
@@ -320,11 +368,17 @@ def _setup(args: argparse.Namespace) -> tuple[Any, int, Path]:
         n_timesteps = int(args.n_timesteps)
     if n_timesteps is None:
         raise ValueError(f"no n_timesteps for {args.env!r} in the zoo entry: pass -n/--n-timesteps")
-    run_dir = Path(args.log_folder) / args.algo / f"{_slug(args.env)}_{args.seed}"
-    run_dir.mkdir(parents=True, exist_ok=True)
+    run_dir = new_run_dir(Path(args.log_folder) / args.algo, f"{_slug(args.env)}_{args.seed}")
     (run_dir / "config.yml").write_text(
         yaml.safe_dump(
-            {"env": args.env, "algo": args.algo, "n_timesteps": n_timesteps, **_plain(kwargs)},
+            {
+                "env": args.env,
+                "algo": args.algo,
+                "n_timesteps": n_timesteps,
+                "seed": args.seed,
+                "variant": args.variant,
+                **_plain(kwargs),
+            },
             sort_keys=False,
         )
     )
@@ -336,6 +390,99 @@ def _setup(args: argparse.Namespace) -> tuple[Any, int, Path]:
         model = SACWithModel(
             policy, env, seed=args.seed, device=args.device, verbose=args.verbose, zoo_variant=None, **kwargs
         )
+    return model, n_timesteps, run_dir
+
+
+def new_run_dir(parent: Path, name: str) -> Path:
+    """Create and return ``parent/name``, or ``parent/name_<k>`` (k = 2, 3, ...) when that already holds files.
+
+    :param parent: folder of the runs (``<log-folder>/<algo>``)
+    :param name: ``<env>_<seed>``
+    :return: the new, empty run folder
+    """
+    candidate, k = parent / name, 1
+    while candidate.exists() and any(candidate.iterdir()):
+        k += 1
+        candidate = parent / f"{name}_{k}"
+    candidate.mkdir(parents=True, exist_ok=True)
+    return candidate
+
+
+class RunCheckpoint(BaseCallback):
+    """Every ``save_freq`` env steps: the model, its replay buffer (and SACWithModel's synthetic buffer) as ONE
+    rolling checkpoint in the run folder, each file written to a temporary name and then renamed, so a run
+    killed while saving keeps its previous checkpoint.
+
+    :param run_dir: the run folder
+    :param save_freq: env steps between checkpoints
+    """
+
+    def __init__(self, run_dir: Path, save_freq: int) -> None:
+        super().__init__(verbose=0)
+        self.run_dir = Path(run_dir)
+        self.save_freq = int(save_freq)
+
+    def _on_step(self) -> bool:
+        if self.num_timesteps % self.save_freq == 0:
+            self.save()
+        return True
+
+    def save(self) -> None:
+        """Write the checkpoint now."""
+        import os
+
+        from sb3_uduc.sac_with_model import synthetic_buffer_path
+
+        tmp_zip = self.run_dir / f".tmp_{CHECKPOINT_ZIP}"
+        tmp_buf = self.run_dir / f".tmp_{CHECKPOINT_BUFFER}"
+        self.model.save(tmp_zip)
+        model: Any = self.model
+        model.save_replay_buffer(tmp_buf)
+        pairs = [(tmp_zip, self.run_dir / CHECKPOINT_ZIP), (tmp_buf, self.run_dir / CHECKPOINT_BUFFER)]
+        if synthetic_buffer_path(tmp_buf).exists():
+            pairs.append(
+                (synthetic_buffer_path(tmp_buf), synthetic_buffer_path(self.run_dir / CHECKPOINT_BUFFER))
+            )
+        for tmp, final in pairs:
+            os.replace(tmp, final)
+        (self.run_dir / "checkpoint.json").write_text(json.dumps({"num_timesteps": int(self.num_timesteps)}))
+
+
+def _resume(args: argparse.Namespace) -> tuple[Any, int, Path]:
+    """Load the checkpoint of ``args.resume`` (model, replay buffer, synthetic buffer) and its config."""
+    from stable_baselines3 import SAC
+    from stable_baselines3.common.monitor import Monitor
+
+    from sb3_uduc.envs import make_env
+    from sb3_uduc.sac_with_model import SACWithModel
+
+    run_dir = Path(args.resume)
+    config_path = run_dir / "config.yml"
+    if not config_path.is_file():
+        raise FileNotFoundError(f"--resume {args.resume}: no config.yml there (not a run folder of this CLI)")
+    config = yaml.safe_load(config_path.read_text())
+    if (run_dir / "results.json").is_file():
+        raise ValueError(f"--resume {args.resume}: that run has finished (results.json exists)")
+    if not (run_dir / CHECKPOINT_ZIP).is_file():
+        raise FileNotFoundError(
+            f"--resume {args.resume}: no {CHECKPOINT_ZIP} (the run was stopped before its first checkpoint, "
+            "see --save-freq); start it again instead"
+        )
+    for option, key in (("--env", "env"), ("--algo", "algo")):
+        given = getattr(args, key)
+        if given is not None and key == "env" and given != config[key]:
+            raise ValueError(f"--resume {args.resume}: {option} {given} contradicts the run's {config[key]}")
+    args.env, args.algo = config["env"], config["algo"]
+    args.seed = int(config.get("seed", args.seed))
+    args.variant = config.get("variant", args.variant)
+    n_timesteps = int(config["n_timesteps"])
+    env = Monitor(make_env(args.env), str(run_dir / "monitor.csv"), override_existing=False)
+    cls: Any = SAC if args.algo == "sac" else SACWithModel
+    model = cls.load(run_dir / CHECKPOINT_ZIP, env=env, device=args.device)
+    model.load_replay_buffer(run_dir / CHECKPOINT_BUFFER)
+    progress = run_dir / "progress.csv"
+    if progress.exists():  # SB3's csv logger truncates: keep the rows logged before the interruption
+        progress.rename(run_dir / f"progress_until_{int(model.num_timesteps)}.csv")
     return model, n_timesteps, run_dir
 
 

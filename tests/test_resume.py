@@ -2,6 +2,8 @@
 
 from __future__ import annotations
 
+import json
+
 import numpy as np
 import pytest
 from stable_baselines3 import SAC
@@ -85,3 +87,65 @@ def test_load_errors_name_the_path_and_the_cause(tmp_path):
     model = _tiny()
     with pytest.raises(FileNotFoundError, match="replay buffer file not found"):
         model.load_replay_buffer(tmp_path / "nothing.pkl")
+
+
+def _train_argv(tmp_path, *extra: str) -> list[str]:
+    argv = ["--env", "Pendulum-v1", "-n", "300", "--log-folder", str(tmp_path), "--eval-episodes", "2"]
+    argv += ["--no-progress", "--save-freq", "150"]
+    argv += ["--hyperparams", "learning_starts=100", "model_max_epochs=2", "rollouts_per_step=5"]
+    argv += ["model_train_freq=100", "policy_kwargs=dict(net_arch=[16])", "model_hidden=[16]"]
+    return [*argv, *extra]
+
+
+def test_train_cli_never_overwrites_a_run_and_its_evaluation_is_seeded(tmp_path):
+    from sb3_uduc.train import main as train_main
+
+    assert train_main(_train_argv(tmp_path)) == 0
+    assert train_main(_train_argv(tmp_path)) == 0
+    first = tmp_path / "sac_with_model" / "Pendulum-v1_0"
+    second = tmp_path / "sac_with_model" / "Pendulum-v1_0_2"
+    assert (first / "model.zip").is_file() and (second / "model.zip").is_file()
+    r1, r2 = (json.loads((d / "results.json").read_text()) for d in (first, second))
+    assert r1["eval_seed"] == r2["eval_seed"] == 10_000
+    # same seed, same training -> identical zips' policies -> identical seeded scores
+    assert r1["eval_mean_return"] == r2["eval_mean_return"]
+    assert (first / "checkpoint.zip").is_file() and (
+        first / "checkpoint_replay_buffer_synthetic.pkl"
+    ).is_file()
+
+
+def test_train_cli_resume_continues_from_the_checkpoint(tmp_path, capsys):
+    from sb3_uduc.train import main as train_main
+
+    run = tmp_path / "sac_with_model" / "Pendulum-v1_0"
+    # an interrupted run: stop right after the checkpoint at step 150
+    with pytest.raises(KeyboardInterrupt):
+        from sb3_uduc import train
+
+        original = train.RunCheckpoint.save
+
+        def save_then_stop(self):
+            original(self)
+            raise KeyboardInterrupt
+
+        train.RunCheckpoint.save = save_then_stop
+        try:
+            train_main(_train_argv(tmp_path))
+        finally:
+            train.RunCheckpoint.save = original
+    assert json.loads((run / "checkpoint.json").read_text())["num_timesteps"] == 150
+    assert not (run / "results.json").exists()
+    assert train_main(["--resume", str(run), "--no-progress", "--eval-episodes", "1"]) == 0
+    assert "resumed at step 150" in capsys.readouterr().out
+    results = json.loads((run / "results.json").read_text())
+    assert results["resumed_at"] == 150 and results["n_timesteps"] == 300
+    model = SACWithModel.load(run / "model.zip")
+    assert model.num_timesteps == 300 and model._n_model_updates == 3  # at 100 (before the stop), 200, 300
+    assert (run / "progress_until_150.csv").is_file() and (run / "progress.csv").is_file()
+    # a finished run, a missing folder and a contradicting --env are refused with one line
+    assert train_main(["--resume", str(run)]) == 2
+    assert "has finished" in capsys.readouterr().err
+    assert train_main(["--resume", str(tmp_path / "nope")]) == 2
+    assert "no config.yml" in capsys.readouterr().err
+    assert train_main([]) == 2
+    assert "--env is required" in capsys.readouterr().err
