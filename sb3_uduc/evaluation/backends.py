@@ -158,7 +158,7 @@ class RayBackend(Backend):
             import ray
         except ImportError as exc:
             raise ImportError(
-                "--backend ray needs Ray: pip install 'sb3-uduc[ray]' (or pip install 'ray[default]')"
+                "--backend ray needs Ray: in the clone, pip install -e '.[ray]' (or pip install 'ray[default]')"
             ) from exc
         self._ray = ray
         self._owns = not ray.is_initialized()
