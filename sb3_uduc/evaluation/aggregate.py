@@ -1,13 +1,24 @@
-"""From evaluation rows to the sweep's tables: per-value quantiles (``summary.csv``) and Robust-AUC (``robust_auc.csv``).
+"""From cell rows to the sweep's tables.
 
 Aggregation (paper Fig. 5: "median and 25%-75%-quantile shading by running on 100 episodes"):
 
-* per ``(algo, param, value)``: the episodes of all seeds are pooled; median, 25% and 75% quantiles, mean and
-  standard deviation over that pool;
-* per ``(algo, param)``: ``robust_auc`` is the Robust-AUC (:func:`sb3_uduc.evaluation.robust_auc.robust_auc`,
-  ``quantile=0.5``) of the plotted curve, i.e. of the pooled median per value; its spread over seeds comes from
-  the per-seed Robust-AUC (each seed's own median-over-episodes curve): mean, standard deviation (``ddof=0``),
-  min and max over seeds.
+* per ``(algo, param, value)`` (``summary.csv``): the episodes of all seeds are pooled; median, 25% and 75%
+  quantiles, mean and standard deviation over that pool;
+* per ``(algo, param)`` (``robust_auc.csv``): ``robust_auc`` -- **the headline** -- is the Robust-AUC
+  (:func:`sb3_uduc.evaluation.robust_auc.robust_auc`) of the plotted curve, i.e. of the pooled median per
+  value; its spread over seeds comes from the per-seed Robust-AUC (each seed's own median-over-episodes
+  curve, :func:`seed_auc_table`): median, 25%/75% quantiles, min, max, mean and standard deviation
+  (``ddof=0``) over seeds. Optionally (``alt_quantile``, e.g. 0.1) also ``robust_auc_alt``: the Robust-AUC
+  of the ``alt_quantile`` curve of the same pooled episodes (a third-party reading of the paper's appendix);
+* per ``(algo, param)`` against a baseline (``paired.csv``, :func:`paired_differences`): the per-seed
+  differences ``AUC_algo(seed) - AUC_baseline(seed)`` -- paired, because both models of a seed meet the same
+  evaluation episodes (common random numbers) -- their mean and a seeded percentile-bootstrap interval over
+  seeds (:func:`bootstrap_mean_ci`);
+* per training cell (``nominal.csv``, :func:`nominal_table`): the nominal return (median of its
+  ``nominal_rewards``) and whether it is below the sweep's ``nominal_threshold`` ("did not learn the nominal
+  task"); per algorithm (:func:`nominal_by_algo`) the median over seeds and how many seeds are below;
+* per ``(algo, env steps)`` (``training_curves.csv``, :func:`training_curve_table`): median and 25%/75%
+  quantiles over seeds of each seed's mean evaluation return during training.
 
 The CSV writers sort rows and format floats with a fixed number of decimals so that an interrupted and
 resumed sweep writes byte-identical files.
@@ -24,17 +35,29 @@ from pathlib import Path
 from typing import Any
 
 import numpy as np
+from numpy.typing import ArrayLike
 
 from sb3_uduc.evaluation.robust_auc import robust_auc
 
 __all__ = [
+    "ALT_AUC_FIELDS",
     "AUC_FIELDS",
+    "CURVE_FIELDS",
+    "NOMINAL_FIELDS",
+    "PAIRED_FIELDS",
+    "SEED_AUC_FIELDS",
     "SUMMARY_FIELDS",
     "aggregate",
     "atomic_write_text",
+    "bootstrap_mean_ci",
     "format_csv",
+    "nominal_by_algo",
+    "nominal_table",
+    "paired_differences",
     "robust_auc_table",
+    "seed_auc_table",
     "summarize",
+    "training_curve_table",
 ]
 
 SUMMARY_FIELDS = (
@@ -42,8 +65,26 @@ SUMMARY_FIELDS = (
 )  # fmt: skip
 AUC_FIELDS = (
     "algo", "param", "n_values", "value_lo", "value_hi", "n_seeds", "robust_auc",
-    "seed_mean", "seed_std", "seed_min", "seed_max", "complete",
+    "seed_median", "seed_q25", "seed_q75", "seed_min", "seed_max", "seed_mean", "seed_std", "complete",
+    "nominal_median", "nominal_below", "nominal_seeds",
 )  # fmt: skip
+#: extra columns of ``robust_auc.csv`` when an ``alt_quantile`` is set
+ALT_AUC_FIELDS = ("alt_quantile", "robust_auc_alt")
+SEED_AUC_FIELDS = ("algo", "param", "seed", "n_values", "robust_auc", "complete")
+PAIRED_FIELDS = (
+    "algo", "baseline", "param", "n_pairs", "diff_mean", "diff_min", "diff_max", "ci_lo", "ci_hi",
+    "confidence", "n_resamples",
+)  # fmt: skip
+NOMINAL_FIELDS = (
+    "algo", "seed", "n_episodes", "median", "q25", "q75", "mean", "min", "max", "threshold", "below",
+)  # fmt: skip
+CURVE_FIELDS = ("algo", "timesteps", "n_seeds", "median", "q25", "q75")
+
+_AUC_LIKE = {
+    "robust_auc", "robust_auc_alt", "seed_median", "seed_q25", "seed_q75", "seed_mean", "seed_std", "seed_min",
+    "seed_max", "diff_mean", "diff_min", "diff_max", "ci_lo", "ci_hi",
+}  # fmt: skip
+_SHORT_G = {"value", "value_lo", "value_hi", "alt_quantile", "confidence", "threshold"}
 
 
 def summarize(
@@ -92,14 +133,75 @@ def _order_key(row: Mapping[str, Any], algo_order: Sequence[str], param_order: S
     )
 
 
-def robust_auc_table(
+def _by_seed(
+    eval_rows: Iterable[Mapping[str, Any]],
+) -> dict[tuple[str, str], dict[int, dict[float, np.ndarray]]]:
+    """``(algo, param) -> seed -> value -> episode rewards``."""
+    data: dict[tuple[str, str], dict[int, dict[float, np.ndarray]]] = defaultdict(lambda: defaultdict(dict))
+    for row in eval_rows:
+        data[(row["algo"], row["param"])][int(row["seed"])][float(row["value"])] = np.asarray(
+            row["episode_rewards"], dtype=np.float64
+        )
+    return data
+
+
+def _expected(grid: Mapping[str, Sequence[float]] | None, param: str) -> list[float] | None:
+    return None if grid is None or param not in grid else sorted(float(v) for v in grid[param])
+
+
+def seed_auc_table(
     eval_rows: Iterable[Mapping[str, Any]],
     max_reward: float,
     grid: Mapping[str, Sequence[float]] | None = None,
     algo_order: Sequence[str] = (),
     param_order: Sequence[str] = (),
 ) -> list[dict[str, Any]]:
-    """Robust-AUC per ``(algo, param)``: of the pooled median curve, and its spread over seeds.
+    """Per-seed Robust-AUC: each seed's own median-over-episodes curve (the input of the spread and the pairs).
+
+    :param eval_rows: evaluation rows
+    :param max_reward: the task's maximum episode reward
+    :param grid: expected values per parameter: a seed missing some is ``complete=False`` (``None``: the values
+        any seed of the same ``(algo, param)`` has)
+    :param algo_order: output order of the algorithms
+    :param param_order: output order of the parameters
+    :return: one dict per ``(algo, param, seed)`` with :data:`SEED_AUC_FIELDS` (``robust_auc`` NaN with fewer
+        than 2 values), sorted
+    """
+    out = []
+    for (algo, param), by_seed in _by_seed(eval_rows).items():
+        expected = _expected(grid, param)
+        if expected is None:
+            expected = sorted({v for per_value in by_seed.values() for v in per_value})
+        for seed, per_value in by_seed.items():
+            vs = sorted(per_value)
+            auc = (
+                robust_auc(vs, [np.median(per_value[v]) for v in vs], max_reward)
+                if len(vs) >= 2
+                else float("nan")
+            )
+            out.append(
+                {
+                    "algo": algo,
+                    "param": param,
+                    "seed": seed,
+                    "n_values": len(vs),
+                    "robust_auc": auc,
+                    "complete": vs == expected,
+                }
+            )
+    return sorted(out, key=lambda r: (*_order_key(r, algo_order, param_order), r["seed"]))
+
+
+def robust_auc_table(
+    eval_rows: Iterable[Mapping[str, Any]],
+    max_reward: float,
+    grid: Mapping[str, Sequence[float]] | None = None,
+    algo_order: Sequence[str] = (),
+    param_order: Sequence[str] = (),
+    alt_quantile: float | None = None,
+    nominal: Mapping[str, Mapping[str, Any]] | None = None,
+) -> list[dict[str, Any]]:
+    """Robust-AUC per ``(algo, param)``: of the pooled median curve (the headline), and its spread over seeds.
 
     :param eval_rows: evaluation rows
     :param max_reward: the task's maximum episode reward (Robust-AUC normalization)
@@ -107,21 +209,29 @@ def robust_auc_table(
         and computed on the values it has (``None``: every group counts as complete)
     :param algo_order: output order of the algorithms
     :param param_order: output order of the parameters
-    :return: one dict per ``(algo, param)`` with :data:`AUC_FIELDS`; AUC fields are NaN with < 2 values
+    :param alt_quantile: also compute ``robust_auc_alt``, the Robust-AUC of this quantile (e.g. 0.1) of the
+        pooled episodes per value (``None``: not computed, no :data:`ALT_AUC_FIELDS`)
+    :param nominal: :func:`nominal_by_algo` (``None``: the nominal columns are NaN / 0)
+    :return: one dict per ``(algo, param)`` with :data:`AUC_FIELDS` (and :data:`ALT_AUC_FIELDS`); AUC fields
+        are NaN with < 2 values
     """
-    # (algo, param) -> seed -> value -> rewards
-    data: dict[tuple[str, str], dict[int, dict[float, np.ndarray]]] = defaultdict(lambda: defaultdict(dict))
-    for row in eval_rows:
-        data[(row["algo"], row["param"])][int(row["seed"])][float(row["value"])] = np.asarray(
-            row["episode_rewards"], dtype=np.float64
-        )
+    if alt_quantile is not None and not 0.0 <= float(alt_quantile) <= 1.0:
+        raise ValueError(f"alt_quantile must be None or in [0, 1], got {alt_quantile!r}")
+    rows = list(eval_rows)
+    seed_rows = seed_auc_table(rows, max_reward, grid)
+    per_seed: dict[tuple[str, str], list[float]] = defaultdict(list)
+    for r in seed_rows:
+        if not np.isnan(r["robust_auc"]):
+            per_seed[(r["algo"], r["param"])].append(r["robust_auc"])
+    nan = float("nan")
     out = []
-    for (algo, param), by_seed in data.items():
+    for (algo, param), by_seed in _by_seed(rows).items():
         values = sorted({v for per_value in by_seed.values() for v in per_value})
-        expected = None if grid is None or param not in grid else sorted(float(v) for v in grid[param])
+        expected = _expected(grid, param)
         complete = all(len(per_value) == len(values) for per_value in by_seed.values())
         if expected is not None:
             complete = complete and values == expected
+        nom = (nominal or {}).get(algo, {})
         entry: dict[str, Any] = {
             "algo": algo,
             "param": param,
@@ -130,28 +240,206 @@ def robust_auc_table(
             "value_hi": values[-1],
             "n_seeds": len(by_seed),
             "complete": complete,
+            "nominal_median": float(nom.get("median", nan)),
+            "nominal_below": int(nom.get("n_below", 0)),
+            "nominal_seeds": int(nom.get("n_seeds", 0)),
         }
-        nan = float("nan")
+        spread = ("seed_median", "seed_q25", "seed_q75", "seed_min", "seed_max", "seed_mean", "seed_std")
+        if alt_quantile is not None:
+            entry.update(alt_quantile=float(alt_quantile), robust_auc_alt=nan)
         if len(values) < 2:
-            entry.update(robust_auc=nan, seed_mean=nan, seed_std=nan, seed_min=nan, seed_max=nan)
+            entry.update(robust_auc=nan, **dict.fromkeys(spread, nan))
         else:
             pooled = [np.concatenate([s[v] for s in by_seed.values() if v in s]) for v in values]
-            medians = np.array([np.median(p) for p in pooled])
-            entry["robust_auc"] = robust_auc(values, medians, max_reward)
-            seed_aucs = []
-            for per_value in by_seed.values():
-                vs = sorted(per_value)
-                if len(vs) >= 2:
-                    seed_aucs.append(robust_auc(vs, [np.median(per_value[v]) for v in vs], max_reward))
-            arr = np.asarray(seed_aucs)
+            entry["robust_auc"] = robust_auc(values, [np.median(p) for p in pooled], max_reward)
+            if alt_quantile is not None:
+                curve = [np.quantile(p, float(alt_quantile)) for p in pooled]
+                entry["robust_auc_alt"] = robust_auc(values, curve, max_reward)
+            arr = np.asarray(per_seed.get((algo, param), [nan]))
             entry.update(
-                seed_mean=float(arr.mean()),
-                seed_std=float(arr.std()),
+                seed_median=float(np.median(arr)),
+                seed_q25=float(np.quantile(arr, 0.25)),
+                seed_q75=float(np.quantile(arr, 0.75)),
                 seed_min=float(arr.min()),
                 seed_max=float(arr.max()),
+                seed_mean=float(arr.mean()),
+                seed_std=float(arr.std()),
             )
         out.append(entry)
     return sorted(out, key=lambda r: _order_key(r, algo_order, param_order))
+
+
+def bootstrap_mean_ci(
+    diffs: ArrayLike, n_resamples: int = 10_000, seed: int = 0, confidence: float = 0.95
+) -> tuple[float, float]:
+    """Percentile-bootstrap interval of the mean of ``diffs`` (resampled with replacement, seeded).
+
+    The same ``seed`` and input give the same interval. With ``n`` values there are only ``C(2n-1, n)``
+    distinct resamples (10 for ``n = 3``), so for a handful of seeds the interval is coarse.
+
+    :param diffs: the paired per-seed differences, ``n >= 2`` finite values
+    :param n_resamples: bootstrap resamples (>= 1)
+    :param seed: seed of the resampling
+    :param confidence: coverage in (0, 1), e.g. 0.95 for the 2.5% and 97.5% percentiles
+    :return: ``(lo, hi)``
+    :raises ValueError: for fewer than 2 values, non-finite values or bad settings
+    """
+    d = np.asarray(diffs, dtype=np.float64).ravel()
+    if d.size < 2 or not np.all(np.isfinite(d)):
+        raise ValueError(f"the bootstrap needs >= 2 finite differences, got {d.tolist()}")
+    if int(n_resamples) < 1:
+        raise ValueError(f"n_resamples must be >= 1, got {n_resamples}")
+    if not 0.0 < float(confidence) < 1.0:
+        raise ValueError(f"confidence must be in (0, 1), got {confidence!r}")
+    rng = np.random.default_rng(int(seed))
+    means = d[rng.integers(0, d.size, size=(int(n_resamples), d.size))].mean(axis=1)
+    alpha = (1.0 - float(confidence)) / 2.0
+    lo, hi = np.quantile(means, [alpha, 1.0 - alpha])
+    return float(lo), float(hi)
+
+
+def paired_differences(
+    seed_rows: Iterable[Mapping[str, Any]],
+    baseline: str = "nll",
+    n_resamples: int = 10_000,
+    seed: int = 0,
+    confidence: float = 0.95,
+    algo_order: Sequence[str] = (),
+    param_order: Sequence[str] = (),
+) -> list[dict[str, Any]]:
+    """Paired per-seed Robust-AUC differences to a baseline, with a bootstrap interval over seeds.
+
+    Pairs are the seeds that both the algorithm and the baseline have, with complete per-seed curves. Every
+    ``(algo, param)`` group resamples with a fresh generator seeded by ``seed`` (results do not depend on the
+    order of the groups).
+
+    :param seed_rows: :func:`seed_auc_table`
+    :param baseline: the algorithm subtracted (MBPO: ``"nll"``)
+    :param n_resamples: bootstrap resamples
+    :param seed: bootstrap seed
+    :param confidence: interval coverage
+    :param algo_order: output order of the algorithms
+    :param param_order: output order of the parameters
+    :return: one dict per ``(algo, param)`` with :data:`PAIRED_FIELDS` (``algo != baseline``); ``diff_*`` NaN
+        without pairs, ``ci_*`` NaN with fewer than 2 pairs
+    """
+    auc: dict[tuple[str, str], dict[int, float]] = defaultdict(dict)
+    for r in seed_rows:
+        if r["complete"] and not np.isnan(r["robust_auc"]):
+            auc[(r["algo"], r["param"])][int(r["seed"])] = float(r["robust_auc"])
+    nan = float("nan")
+    out = []
+    for (algo, param), mine in auc.items():
+        base = auc.get((baseline, param))
+        if algo == baseline or base is None:
+            continue
+        seeds = sorted(set(mine) & set(base))
+        d = np.array([mine[s] - base[s] for s in seeds])
+        lo, hi = bootstrap_mean_ci(d, n_resamples, seed, confidence) if d.size >= 2 else (nan, nan)
+        out.append(
+            {
+                "algo": algo,
+                "baseline": baseline,
+                "param": param,
+                "n_pairs": int(d.size),
+                "diff_mean": float(d.mean()) if d.size else nan,
+                "diff_min": float(d.min()) if d.size else nan,
+                "diff_max": float(d.max()) if d.size else nan,
+                "ci_lo": lo,
+                "ci_hi": hi,
+                "confidence": float(confidence),
+                "n_resamples": int(n_resamples),
+            }
+        )
+    return sorted(out, key=lambda r: _order_key(r, algo_order, param_order))
+
+
+def nominal_table(
+    train_rows: Iterable[Mapping[str, Any]], threshold: float | None = None, algo_order: Sequence[str] = ()
+) -> list[dict[str, Any]]:
+    """Nominal return of every training cell that recorded one (``nominal_rewards``).
+
+    :param train_rows: training rows
+    :param threshold: the sweep's ``nominal_threshold``; ``below`` is ``median < threshold`` (``None``: no
+        threshold, ``below`` is False)
+    :param algo_order: output order of the algorithms
+    :return: one dict per ``(algo, seed)`` with :data:`NOMINAL_FIELDS`, sorted
+    """
+    out = []
+    for row in train_rows:
+        rewards = np.asarray(row.get("nominal_rewards") or [], dtype=np.float64)
+        if rewards.size == 0:
+            continue
+        median = float(np.median(rewards))
+        out.append(
+            {
+                "algo": row["algo"],
+                "seed": int(row["seed"]),
+                "n_episodes": int(rewards.size),
+                "median": median,
+                "q25": float(np.quantile(rewards, 0.25)),
+                "q75": float(np.quantile(rewards, 0.75)),
+                "mean": float(rewards.mean()),
+                "min": float(rewards.min()),
+                "max": float(rewards.max()),
+                "threshold": float("nan") if threshold is None else float(threshold),
+                "below": threshold is not None and median < float(threshold),
+            }
+        )
+    key = {a: i for i, a in enumerate(algo_order)}
+    return sorted(out, key=lambda r: (key.get(r["algo"], len(key)), r["algo"], r["seed"]))
+
+
+def nominal_by_algo(nominal_rows: Iterable[Mapping[str, Any]]) -> dict[str, dict[str, Any]]:
+    """Per algorithm: median over seeds of the per-seed nominal median, and how many seeds are below.
+
+    :param nominal_rows: :func:`nominal_table`
+    :return: ``{algo: {"median", "min", "max", "n_seeds", "n_below"}}`` in the rows' order
+    """
+    groups: dict[str, list[Mapping[str, Any]]] = defaultdict(list)
+    for r in nominal_rows:
+        groups[r["algo"]].append(r)
+    out = {}
+    for algo, rows in groups.items():
+        medians = np.array([r["median"] for r in rows])
+        out[algo] = {
+            "median": float(np.median(medians)),
+            "min": float(medians.min()),
+            "max": float(medians.max()),
+            "n_seeds": len(rows),
+            "n_below": sum(1 for r in rows if r["below"]),
+        }
+    return out
+
+
+def training_curve_table(
+    train_rows: Iterable[Mapping[str, Any]], algo_order: Sequence[str] = ()
+) -> list[dict[str, Any]]:
+    """Training curves: per ``(algo, env steps)`` the median and quartiles over seeds of each seed's mean
+    evaluation return (the ``train_curve`` of the training rows; rows without one are skipped).
+
+    :param train_rows: training rows
+    :param algo_order: output order of the algorithms
+    :return: one dict per ``(algo, timesteps)`` with :data:`CURVE_FIELDS`, sorted
+    """
+    groups: dict[tuple[str, int], list[float]] = defaultdict(list)
+    for row in train_rows:
+        curve = row.get("train_curve") or {}
+        for t, rewards in zip(curve.get("timesteps", []), curve.get("rewards", []), strict=True):
+            groups[(row["algo"], int(t))].append(float(np.mean(rewards)))
+    key = {a: i for i, a in enumerate(algo_order)}
+    out = [
+        {
+            "algo": algo,
+            "timesteps": t,
+            "n_seeds": len(vals),
+            "median": float(np.median(vals)),
+            "q25": float(np.quantile(vals, 0.25)),
+            "q75": float(np.quantile(vals, 0.75)),
+        }
+        for (algo, t), vals in groups.items()
+    ]
+    return sorted(out, key=lambda r: (key.get(r["algo"], len(key)), r["algo"], r["timesteps"]))
 
 
 def aggregate(
@@ -177,6 +465,8 @@ def aggregate(
 
 
 def _fmt(value: Any, field: str) -> str:
+    if value is None:
+        return ""
     if isinstance(value, bool):
         return "true" if value else "false"
     if isinstance(value, (int, np.integer)):
@@ -184,16 +474,17 @@ def _fmt(value: Any, field: str) -> str:
     if isinstance(value, (float, np.floating)):
         if np.isnan(value):
             return "nan"
-        if field in ("value", "value_lo", "value_hi"):
+        if field in _SHORT_G:
             return f"{float(value):.6g}"
-        if field in ("robust_auc", "seed_mean", "seed_std", "seed_min", "seed_max"):
+        if field in _AUC_LIKE:
             return f"{float(value):.4f}"
         return f"{float(value):.2f}"
     return str(value)
 
 
 def format_csv(rows: Iterable[Mapping[str, Any]], fields: Sequence[str]) -> str:
-    """CSV text with fixed float formatting (rewards 2 decimals, Robust-AUC 4, parameter values 6 digits).
+    """CSV text with fixed float formatting (rewards 2 decimals, Robust-AUC and its differences 4, parameter
+    values, quantiles and thresholds 6 significant digits).
 
     :param rows: the rows
     :param fields: column names, in order

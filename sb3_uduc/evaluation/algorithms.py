@@ -2,17 +2,25 @@
 
 The paper's baselines (Section 4.1) are MBPO with four ways of training its ensemble -- ``nll`` (plain
 MBPO), ``l2``, ``fdiv`` and ``uduc`` -- all built as :class:`sb3_uduc.sac_with_model.SACWithModel` with the
-matching ``model_loss``; ``sac`` is plain Stable-Baselines3 SAC, the model-free reference.
+matching ``model_loss``. Two model-free references are built as :class:`sb3_uduc.fast_sac.FastSAC`
+(Stable-Baselines3's SAC update, computed faster, plus the entry's ``ent_coef_lr``):
 
-Hyperparameters come from the zoo configs (:func:`sb3_uduc.config.load_zoo_config`); plain SAC gets the same
-entry with the model-specific keys removed (only the keyword arguments that :class:`stable_baselines3.SAC`
-accepts are kept), so that both share the actor/critic settings.
+* ``sac`` ("SAC"): **1 gradient step per env step** -- what a user would pick instead of a model-based learner.
+  On ``UDUC/WalkerStand-v0@cpu`` (20k steps) it did no worse than SAC at the entry's 10 updates per step
+  (median return 407 vs 367 over 2 seeds) and costs about 7x less (about 4 vs 30 min on one core);
+* ``sac-utd`` ("SAC (matched UTD)"): the entry's ``gradient_steps``, i.e. the model-based learners' update
+  rate, to tell the gain of the model apart from the gain of the extra updates.
+
+Hyperparameters come from the zoo configs (:func:`sb3_uduc.config.load_zoo_config`); the SAC references get
+the same entry with the model-specific keys removed (only the keyword arguments of
+:meth:`sb3_uduc.fast_sac.FastSAC.valid_kwargs` are kept), so that all share the actor/critic settings.
+Saved models of either class load for evaluation (:func:`detect_class`, :func:`load_model`): SACWithModel,
+FastSAC and plain SB3 ``SAC`` zips (older sweeps trained ``sac`` with SB3's class).
 """
 
 from __future__ import annotations
 
 import importlib
-import inspect
 import io
 import json
 from collections.abc import Mapping, Sequence
@@ -63,8 +71,9 @@ class AlgorithmSpec:
     :param class_path: ``"module:ClassName"`` of the SB3 algorithm class
     :param fixed_kwargs: constructor keyword arguments that define the variant (e.g. ``model_loss="uduc"``);
         they override the zoo config
-    :param model_based: whether the class is ``SACWithModel`` (uses the full zoo entry) or plain SAC
-        (keeps only the keyword arguments SAC accepts)
+    :param model_based: whether the class is ``SACWithModel`` (uses the full zoo entry) or a model-free SAC
+        (keeps only the keyword arguments :meth:`sb3_uduc.fast_sac.FastSAC.valid_kwargs` lists)
+    :param description: one line for ``--list`` and the docs
     """
 
     name: str
@@ -72,6 +81,7 @@ class AlgorithmSpec:
     class_path: str
     fixed_kwargs: Mapping[str, Any] = field(default_factory=dict)
     model_based: bool = True
+    description: str = ""
 
     def load_class(self) -> type[BaseAlgorithm]:
         """Import the algorithm class.
@@ -83,14 +93,33 @@ class AlgorithmSpec:
 
 
 _SWM = "sb3_uduc.sac_with_model:SACWithModel"
+_FAST_SAC = "sb3_uduc.fast_sac:FastSAC"
+_SB3_SAC = "stable_baselines3:SAC"
 
 #: The algorithms of the sweep, keyed by command-line name.
 ALGORITHMS: dict[str, AlgorithmSpec] = {
-    "nll": AlgorithmSpec("nll", "MBPO", _SWM, {"model_loss": "nll"}),
-    "l2": AlgorithmSpec("l2", "MBPO+L2", _SWM, {"model_loss": "l2"}),
-    "fdiv": AlgorithmSpec("fdiv", "MBPO+FDIV", _SWM, {"model_loss": "fdiv"}),
-    "uduc": AlgorithmSpec("uduc", "MBPO+UDUC", _SWM, {"model_loss": "uduc"}),
-    "sac": AlgorithmSpec("sac", "SAC", "stable_baselines3:SAC", {}, model_based=False),
+    "nll": AlgorithmSpec("nll", "MBPO", _SWM, {"model_loss": "nll"}, description="MBPO (NLL ensemble loss)"),
+    "l2": AlgorithmSpec("l2", "MBPO+L2", _SWM, {"model_loss": "l2"}, description="MBPO + L2 regularizer"),
+    "fdiv": AlgorithmSpec(
+        "fdiv", "MBPO+FDIV", _SWM, {"model_loss": "fdiv"}, description="MBPO + f-divergence regularizer"
+    ),
+    "uduc": AlgorithmSpec("uduc", "MBPO+UDUC", _SWM, {"model_loss": "uduc"}, description="MBPO + UDUC loss"),
+    "sac": AlgorithmSpec(
+        "sac",
+        "SAC",
+        _FAST_SAC,
+        {"gradient_steps": 1},
+        model_based=False,
+        description="model-free reference: FastSAC at 1 gradient step per env step",
+    ),
+    "sac-utd": AlgorithmSpec(
+        "sac-utd",
+        "SAC (matched UTD)",
+        _FAST_SAC,
+        {},
+        model_based=False,
+        description="FastSAC at the zoo entry's gradient_steps (the model-based learners' update rate)",
+    ),
 }
 
 #: SAC settings used when no zoo config can be loaded for an environment (e.g. ``Pendulum-v1``) or the
@@ -144,10 +173,11 @@ def validate_algorithms(names: Sequence[str]) -> list[str]:
     return out
 
 
-def _sac_init_params() -> set[str]:
-    from stable_baselines3 import SAC
+def _model_free_params() -> set[str]:
+    """Constructor arguments of the model-free references (``policy`` and :meth:`FastSAC.valid_kwargs`)."""
+    from sb3_uduc.fast_sac import FastSAC
 
-    return set(inspect.signature(SAC.__init__).parameters) - {"self", "env"}
+    return {"policy", *FastSAC.valid_kwargs()}
 
 
 #: Constructor arguments that the sweep sets itself (``--hyperparams`` may not): name -> what to use instead.
@@ -175,7 +205,7 @@ def override_keys(algo: str) -> list[str]:
 
         names = {"policy", *SACWithModel.valid_kwargs()}
     else:
-        names = _sac_init_params()
+        names = _model_free_params()
     return sorted(names - set(SWEEP_OWNED_KWARGS) - set(spec.fixed_kwargs))
 
 
@@ -185,10 +215,14 @@ def check_overrides(overrides: Mapping[str, Any], algos: Sequence[str] | None = 
     A key that only some of ``algos`` take (e.g. ``ensemble_size`` in a sweep of ``nll`` and ``sac``) is
     accepted: it applies to those (see :func:`resolve_hyperparams`).
 
+    A key fixed by some algorithm's name but taken by another of ``algos`` (``gradient_steps``: fixed to 1 by
+    ``sac``, taken by ``nll`` and ``sac-utd``) applies to the algorithms that take it.
+
     :param overrides: the overrides
     :param algos: the sweep's algorithms (default: all registered ones)
-    :raises ValueError: for a key set by the sweep itself, a key fixed by an algorithm's name
-        (``model_loss``), a key unknown to every registered algorithm, or one that none of ``algos`` takes
+    :raises ValueError: for a key set by the sweep itself, a key fixed by an algorithm's name that no algorithm
+        of ``algos`` takes otherwise (``model_loss``), a key unknown to every registered algorithm, or one that
+        none of ``algos`` takes
     """
     names = list(ALGORITHMS) if algos is None else [get_algorithm(a).name for a in algos]
     owned = [k for k in overrides if k in SWEEP_OWNED_KWARGS]
@@ -197,7 +231,11 @@ def check_overrides(overrides: Mapping[str, Any], algos: Sequence[str] | None = 
             "hyperparameter(s) set by the sweep itself: "
             + "; ".join(f"{k!r} ({SWEEP_OWNED_KWARGS[k]})" for k in owned)
         )
-    fixed = {k: [a for a in ALGORITHMS if k in ALGORITHMS[a].fixed_kwargs] for k in overrides}
+    every = {a: set(override_keys(a)) for a in ALGORITHMS}
+    taken = set().union(*(every[a] for a in names))
+    fixed = {
+        k: [a for a in ALGORITHMS if k in ALGORITHMS[a].fixed_kwargs] for k in overrides if k not in taken
+    }
     fixed = {k: v for k, v in fixed.items() if v}
     if fixed:
         details = "; ".join(
@@ -209,7 +247,6 @@ def check_overrides(overrides: Mapping[str, Any], algos: Sequence[str] | None = 
         raise ValueError(f"{details}; choose the variants with --algos")
     from sb3_uduc.config import describe_unknown
 
-    every = {a: set(override_keys(a)) for a in ALGORITHMS}
     known = set().union(*every.values())
     unknown = sorted(set(overrides) - known)
     sweep_keys = sorted(set().union(*(every[a] for a in names)))
@@ -287,7 +324,7 @@ def resolve_hyperparams(
         zoo.pop(key, None)
     kwargs: dict[str, Any] = {"policy": "MlpPolicy", **zoo, **dict(spec.fixed_kwargs)}
     if not spec.model_based:
-        allowed = _sac_init_params()
+        allowed = _model_free_params()
         kwargs = {k: v for k, v in kwargs.items() if k in allowed}
     accepted = set(override_keys(spec.name))
     for key, value in overrides.items():
@@ -310,10 +347,14 @@ def _jsonable(value: Any) -> Any:
 
 
 def detect_class(source: str | Path | bytes) -> str:
-    """Which class saved a model zip: ``SACWithModel`` (its data has ``model_loss``) or plain ``SAC``.
+    """Which class saved a model zip, read from the saved attributes (SB3 zips do not name the class).
+
+    ``SACWithModel`` saves ``model_loss``, :class:`~sb3_uduc.fast_sac.FastSAC` saves ``fast_update``; any
+    other SAC zip (Stable-Baselines3's own ``SAC``, e.g. the ``sac`` models of older sweeps) is plain SAC.
 
     :param source: path of the ``.zip`` or its bytes
     :return: ``"module:ClassName"``
+    :raises ValueError: when ``source`` is not a Stable-Baselines3 model zip
     """
     import json
     import zipfile
@@ -324,11 +365,16 @@ def detect_class(source: str | Path | bytes) -> str:
             data = json.loads(archive.read("data"))
     except (zipfile.BadZipFile, KeyError, json.JSONDecodeError, OSError) as exc:
         raise ValueError(f"not a Stable-Baselines3 model zip: {exc}") from exc
-    return _SWM if "model_loss" in data else "stable_baselines3:SAC"
+    if "model_loss" in data:
+        return _SWM
+    return _FAST_SAC if "fast_update" in data else _SB3_SAC
 
 
 def load_model(class_path: str, source: str | Path | bytes) -> BaseAlgorithm:
     """Load a saved model for evaluation (CPU, no environment attached).
+
+    ``FastSAC.load`` also reads an SB3 ``SAC`` zip (the attributes FastSAC adds take their defaults), so the
+    evaluation cells of a sweep whose ``sac`` models were saved by SB3's class still load them.
 
     :param class_path: ``"module:ClassName"``, or ``"auto"`` (:func:`detect_class`)
     :param source: path of the ``.zip`` or its bytes

@@ -1,8 +1,17 @@
 """The two kinds of sweep cells, the functions that run them (in any worker process) and the JSONL store.
 
-* A **training cell** ``(algo, seed)`` trains one model on the nominal task and saves it.
+* A **training cell** ``(algo, seed)`` trains one model on the nominal task and saves it. Its row also
+  records the model's **nominal return** (``nominal_rewards``: ``nominal_episodes`` deterministic episodes on
+  the training env, after training) and, with ``train_eval_freq > 0``, a **training curve**
+  (``train_curve``: every ``train_eval_freq`` env steps, ``train_eval_episodes`` deterministic episodes on a
+  separate copy of the training env).
 * An **evaluation cell** ``(algo, seed, param, value)`` runs ``n_episodes`` deterministic episodes of that
-  model on the perturbed task ID with :func:`stable_baselines3.common.evaluation.evaluate_policy`.
+  model on the perturbed task ID.
+
+All of these episodes are played by :func:`evaluate_episodes` (``evaluate_policy`` on a seeded one-env
+``DummyVecEnv``), with seeds that depend on the training seed and the cell but not on the algorithm
+(:func:`eval_seed`, :func:`nominal_seed`, :func:`train_curve_seed`): every algorithm meets the same initial
+states (common random numbers), and a training curve replays the same initial states at every point.
 
 Cell functions take and return plain JSON-serializable dicts (the *payload* and the *row*), so the same
 functions run in-process, in a ``spawn`` process pool or as Ray tasks. The driver is the only writer of the
@@ -27,13 +36,19 @@ from sb3_uduc.allocator import tune_malloc_from_env
 
 __all__ = [
     "CellStore",
+    "TrainingCurveCallback",
     "atomic_write_bytes",
     "cell_key",
     "eval_seed",
+    "evaluate_episodes",
     "init_worker",
+    "make_eval_env",
+    "nominal_seed",
+    "read_rows",
     "run_cell",
     "run_eval_cell",
     "run_train_cell",
+    "train_curve_seed",
 ]
 
 _WORKER_READY = False
@@ -99,6 +114,129 @@ def eval_seed(base_seed: int, train_seed: int, param_index: int, value_index: in
     return int(seq.generate_state(1, dtype=np.uint32)[0] >> 1)
 
 
+def nominal_seed(base_seed: int, train_seed: int) -> int:
+    """Environment seed of a training cell's nominal-return episodes (the same for every algorithm).
+
+    :param base_seed: sweep-wide evaluation seed
+    :param train_seed: seed of the trained model
+    :return: a 31-bit seed, independent of the :func:`eval_seed` stream
+    """
+    seq = np.random.SeedSequence([base_seed, train_seed], spawn_key=(1,))
+    return int(seq.generate_state(1, dtype=np.uint32)[0] >> 1)
+
+
+def train_curve_seed(base_seed: int, train_seed: int) -> int:
+    """Environment seed of a training curve's episodes (the same at every point and for every algorithm).
+
+    :param base_seed: sweep-wide evaluation seed
+    :param train_seed: seed of the model being trained
+    :return: a 31-bit seed, independent of the :func:`eval_seed` and :func:`nominal_seed` streams
+    """
+    seq = np.random.SeedSequence([base_seed, train_seed], spawn_key=(2,))
+    return int(seq.generate_state(1, dtype=np.uint32)[0] >> 1)
+
+
+def make_eval_env(env_id: str) -> Any:
+    """The evaluation env of :func:`evaluate_episodes`: one monitored env in a ``DummyVecEnv``.
+
+    :param env_id: environment ID
+    :return: the vectorized env (close it when done)
+    """
+    from stable_baselines3.common.monitor import Monitor
+    from stable_baselines3.common.vec_env import DummyVecEnv
+
+    from sb3_uduc.envs import make_env
+
+    return DummyVecEnv([lambda: Monitor(make_env(env_id))])
+
+
+def evaluate_episodes(model: Any, vec_env: Any, n_episodes: int, seed: int) -> tuple[list[float], list[int]]:
+    """Play deterministic episodes: the env is re-seeded first, so the same seed replays the same starts.
+
+    :param model: an SB3 model (``predict``)
+    :param vec_env: a one-env vectorized env (:func:`make_eval_env`)
+    :param n_episodes: number of episodes
+    :param seed: environment seed
+    :return: ``(episode rewards, episode lengths)``
+    """
+    from stable_baselines3.common.evaluation import evaluate_policy
+
+    vec_env.seed(int(seed))
+    rewards, lengths = evaluate_policy(
+        model,
+        vec_env,
+        n_eval_episodes=int(n_episodes),
+        deterministic=True,
+        return_episode_rewards=True,
+        warn=False,
+    )
+    return [float(r) for r in rewards], [int(n) for n in lengths]  # type: ignore[union-attr]
+
+
+class TrainingCurveCallback:
+    """Records a training curve: every ``freq`` env steps, ``n_episodes`` deterministic seeded episodes.
+
+    Built lazily as a :class:`stable_baselines3.common.callbacks.BaseCallback` by :meth:`callback` (this
+    module imports no SB3 at import time). The episodes run on a separate copy of the training env, so the
+    training env and its random state are untouched.
+
+    :param env_id: the training environment ID
+    :param freq: env steps between two evaluations (> 0)
+    :param n_episodes: episodes per evaluation
+    :param seed: environment seed of every evaluation (:func:`train_curve_seed`)
+    """
+
+    def __init__(self, env_id: str, freq: int, n_episodes: int, seed: int) -> None:
+        self.env_id = env_id
+        self.freq = int(freq)
+        self.n_episodes = int(n_episodes)
+        self.seed = int(seed)
+        self.timesteps: list[int] = []
+        self.rewards: list[list[float]] = []
+        self.eval_s = 0.0
+
+    def callback(self) -> Any:
+        """The SB3 callback to pass to ``learn``.
+
+        :return: a ``BaseCallback`` that fills :attr:`timesteps` and :attr:`rewards`
+        """
+        from stable_baselines3.common.callbacks import BaseCallback
+
+        recorder = self
+
+        class _Callback(BaseCallback):
+            def _on_training_start(self) -> None:
+                self._env = make_eval_env(recorder.env_id)
+
+            def _on_step(self) -> bool:
+                if self.num_timesteps % recorder.freq == 0:
+                    start = time.perf_counter()
+                    rewards, _ = evaluate_episodes(self.model, self._env, recorder.n_episodes, recorder.seed)
+                    recorder.timesteps.append(int(self.num_timesteps))
+                    recorder.rewards.append(rewards)
+                    recorder.eval_s += time.perf_counter() - start
+                return True
+
+            def _on_training_end(self) -> None:
+                self._env.close()
+
+        return _Callback()
+
+    def record(self) -> dict[str, Any]:
+        """The curve as stored in the training row (``train_curve``).
+
+        :return: ``{"freq", "episodes", "seed", "timesteps", "rewards", "eval_s"}``
+        """
+        return {
+            "freq": self.freq,
+            "episodes": self.n_episodes,
+            "seed": self.seed,
+            "timesteps": list(self.timesteps),
+            "rewards": [list(r) for r in self.rewards],
+            "eval_s": round(self.eval_s, 3),
+        }
+
+
 def atomic_write_bytes(path: Path, data: bytes) -> None:
     path.parent.mkdir(parents=True, exist_ok=True)
     tmp = path.with_name(f".{path.name}.{os.getpid()}.tmp")
@@ -115,8 +253,12 @@ def run_train_cell(payload: Mapping[str, Any]) -> dict[str, Any]:
     :param payload: ``algo``, ``seed``, ``env_id`` (nominal), ``class_path``, ``kwargs`` (constructor keyword
         arguments incl. ``policy``), ``timesteps``, ``model_path`` (absolute) and ``return_bytes`` (return the
         zip in the row's ``model_bytes`` instead of writing ``model_path``: for Ray workers without the
-        results folder)
-    :return: the result row (JSON-serializable except ``model_bytes``)
+        results folder); optional ``nominal_episodes`` and ``nominal_seed`` (nominal return after training;
+        0 episodes = none), ``train_eval_freq``, ``train_eval_episodes`` and ``train_eval_seed`` (training
+        curve; freq 0 = none)
+    :return: the result row (JSON-serializable except ``model_bytes``); with ``nominal_rewards`` /
+        ``nominal_lengths`` / ``nominal_seed`` and ``train_curve`` where asked for, and ``eval_s`` (seconds of
+        ``wall_s`` spent in those evaluations)
     """
     init_worker()
     from stable_baselines3.common.monitor import Monitor
@@ -130,11 +272,39 @@ def run_train_cell(payload: Mapping[str, Any]) -> dict[str, Any]:
     policy = kwargs.pop("policy", "MlpPolicy")
     if spec.model_based:
         kwargs["zoo_variant"] = None  # the payload holds the complete, already resolved settings
-    env = Monitor(make_env(payload["env_id"]))
+    env_id = str(payload["env_id"])
+    env = Monitor(make_env(env_id))
     model = spec.load_class()(policy, env, seed=int(payload["seed"]), verbose=0, device="cpu", **kwargs)
-    model.learn(total_timesteps=int(payload["timesteps"]), progress_bar=False)
+    curve = None
+    if int(payload.get("train_eval_freq", 0)) > 0:
+        curve = TrainingCurveCallback(
+            env_id,
+            int(payload["train_eval_freq"]),
+            int(payload.get("train_eval_episodes", 5)),
+            int(payload.get("train_eval_seed", 0)),
+        )
+    model.learn(
+        total_timesteps=int(payload["timesteps"]),
+        callback=None if curve is None else curve.callback(),
+        progress_bar=False,
+    )
     ep_rewards = [float(r) for r in env.get_episode_rewards()]
     env.close()
+    eval_s = 0.0 if curve is None else curve.eval_s
+    nominal: dict[str, Any] = {}
+    if int(payload.get("nominal_episodes", 0)) > 0:
+        t0 = time.perf_counter()
+        vec_env = make_eval_env(env_id)
+        rewards, lengths = evaluate_episodes(
+            model, vec_env, int(payload["nominal_episodes"]), int(payload["nominal_seed"])
+        )
+        vec_env.close()
+        eval_s += time.perf_counter() - t0
+        nominal = {
+            "nominal_rewards": rewards,
+            "nominal_lengths": lengths,
+            "nominal_seed": int(payload["nominal_seed"]),
+        }
     buffer = _save_model_bytes(model)
     row: dict[str, Any] = {
         "kind": "train",
@@ -148,8 +318,12 @@ def run_train_cell(payload: Mapping[str, Any]) -> dict[str, Any]:
         "train_episodes": len(ep_rewards),
         "last_train_reward": ep_rewards[-1] if ep_rewards else None,
         "model_sha256": hashlib.sha256(buffer).hexdigest(),
+        **nominal,
         "wall_s": round(time.perf_counter() - start, 3),
+        "eval_s": round(eval_s, 3),
     }
+    if curve is not None:
+        row["train_curve"] = curve.record()
     if payload.get("return_bytes"):
         row["model_bytes"] = buffer
     else:
@@ -185,26 +359,12 @@ def run_eval_cell(payload: Mapping[str, Any], model_bytes: bytes | None = None) 
     :return: the result row with the episode rewards and lengths
     """
     init_worker()
-    from stable_baselines3.common.evaluation import evaluate_policy
-    from stable_baselines3.common.monitor import Monitor
-    from stable_baselines3.common.vec_env import DummyVecEnv
-
-    from sb3_uduc.envs import make_env
-
     start = time.perf_counter()
     source: str | bytes = model_bytes if model_bytes is not None else str(payload["model_path"])
     model = _cached_model(str(payload["model_key"]), str(payload["class_path"]), source)
     env_id = str(payload["env_id"])
-    vec_env = DummyVecEnv([lambda: Monitor(make_env(env_id))])
-    vec_env.seed(int(payload["eval_seed"]))
-    rewards, lengths = evaluate_policy(
-        model,
-        vec_env,
-        n_eval_episodes=int(payload["episodes"]),
-        deterministic=True,
-        return_episode_rewards=True,
-        warn=False,
-    )
+    vec_env = make_eval_env(env_id)
+    rewards, lengths = evaluate_episodes(model, vec_env, int(payload["episodes"]), int(payload["eval_seed"]))
     vec_env.close()
     return {
         "kind": "eval",
@@ -214,8 +374,8 @@ def run_eval_cell(payload: Mapping[str, Any], model_bytes: bytes | None = None) 
         "value": float(payload["value"]),
         "env_id": env_id,
         "eval_seed": int(payload["eval_seed"]),
-        "episode_rewards": [float(r) for r in rewards],  # type: ignore[union-attr]
-        "episode_lengths": [int(n) for n in lengths],  # type: ignore[union-attr]
+        "episode_rewards": rewards,
+        "episode_lengths": lengths,
         "wall_s": round(time.perf_counter() - start, 3),
     }
 
@@ -235,6 +395,39 @@ def run_cell(payload: Mapping[str, Any], model_bytes: bytes | None = None) -> di
     if payload["kind"] == "train":
         return run_train_cell(payload)
     return run_eval_cell(payload, model_bytes)
+
+
+def _parse_rows(data: bytes) -> tuple[dict[str, dict[str, Any]], int]:
+    """Rows of a ``cells.jsonl`` (first of a key wins) and the end of its last complete, valid line."""
+    rows: dict[str, dict[str, Any]] = {}
+    good_end = 0
+    pos = 0
+    while pos < len(data):
+        nl = data.find(b"\n", pos)
+        if nl < 0:
+            break  # torn last line: no newline
+        line = data[pos:nl]
+        try:
+            row = json.loads(line) if line.strip() else None
+        except json.JSONDecodeError:
+            # A garbled line in the middle cannot come from a kill; stop trusting the rest.
+            break
+        if row is not None:
+            rows.setdefault(cell_key(row), row)
+        pos = good_end = nl + 1
+    return rows, good_end
+
+
+def read_rows(path: str | Path) -> list[dict[str, Any]]:
+    """The rows of a ``cells.jsonl``, read only (a torn last line is skipped, the file is not repaired: safe
+    while a sweep is appending to it).
+
+    :param path: the file
+    :return: the rows, in key order
+    :raises FileNotFoundError: when the file does not exist
+    """
+    rows, _ = _parse_rows(Path(path).read_bytes())
+    return [rows[k] for k in sorted(rows)]
 
 
 class CellStore:
@@ -257,21 +450,7 @@ class CellStore:
         if not self.path.exists():
             return
         data = self.path.read_bytes()
-        good_end = 0
-        pos = 0
-        while pos < len(data):
-            nl = data.find(b"\n", pos)
-            if nl < 0:
-                break  # torn last line: no newline
-            line = data[pos:nl]
-            try:
-                row = json.loads(line) if line.strip() else None
-            except json.JSONDecodeError:
-                # A garbled line in the middle cannot come from a kill; stop trusting the rest.
-                break
-            if row is not None:
-                self.rows.setdefault(cell_key(row), row)
-            pos = good_end = nl + 1
+        self.rows, good_end = _parse_rows(data)
         if good_end < len(data):
             with open(self.path, "r+b") as fh:
                 fh.truncate(good_end)

@@ -2,7 +2,10 @@
 
 Examples::
 
-    python -m sb3_uduc eval                                   # the small default sweep (make eval)
+    python -m sb3_uduc eval                                   # the default sweep (make eval), about 50 min
+    python -m sb3_uduc eval --quick                           # a smoke test in seconds (--config tiny)
+    python -m sb3_uduc eval --config study --out results/eval/study   # the walker_stand study, about 5 h
+    python -m sb3_uduc eval --report-only --out results/eval/study    # tables and figures from cells.jsonl
     python -m sb3_uduc eval --task walker_walk --algos nll l2 fdiv uduc --seeds 5 --episodes 100 --config paper
     python -m sb3_uduc eval --model my_sac.zip --env UDUC/WalkerStand-v0 --episodes 10
     python -m sb3_uduc eval --model logs/sac/UDUC_WalkerStand-v0_0/model.zip   # env from the run's config.yml
@@ -24,15 +27,26 @@ from sb3_uduc.allocator import tune_malloc_from_env
 
 __all__ = ["build_parser", "main"]
 
-_DEFAULT_HELP = (
-    "Without options this runs the DEFAULT sweep (--config default; about 50 min of CPU time, roughly half "
-    "an hour on 2 cores, estimated from the training runs' speed, not yet timed end to end): "
-    "walker_stand, algorithms nll (MBPO), uduc (MBPO+UDUC) and sac (model-free SAC), 1 seed, the CPU-sized "
-    "zoo entry (UDUC/WalkerStand-v0@cpu: 2x256 SAC nets, 10 updates per step) trained for 1e4 steps, 5 values "
-    "per parameter (linspace over Table 1's test ranges) and 5 episodes per value. --config paper is the paper's protocol: "
-    "20 values, 100 episodes, 5 seeds, nll l2 fdiv uduc, Table 4 hyperparameters (needs a GPU or a cluster: "
-    "--backend ray). Explicit options override the preset. Re-running with the same --out resumes."
-)
+
+def _default_help() -> str:
+    from sb3_uduc.evaluation.sweep import PRESET_ESTIMATES
+
+    return (
+        "Without options this runs the DEFAULT sweep (--config default; "
+        f"{PRESET_ESTIMATES['default']}; not yet timed end to end): walker_stand, algorithms nll (MBPO), "
+        "uduc (MBPO+UDUC) and sac (model-free SAC at 1 gradient step per env step), 1 seed, the CPU zoo entry "
+        "(UDUC/WalkerStand-v0@cpu: 2x256 SAC nets, 10 updates per step for the model-based learners, 2e4 "
+        "steps), all four parameters x 10 values (linspace over Table 1's test ranges) x 10 episodes, nominal "
+        "return and a training curve recorded per training cell, nominal threshold 600. --config study is "
+        "the CPU reproduction of the paper's Fig. 5: nll l2 fdiv uduc sac, 3 seeds, the same entry and grid, "
+        f"10%-quantile Robust-AUC as the alternative reading; {PRESET_ESTIMATES['study']}. --config paper "
+        "is the paper's protocol: 20 values, 100 episodes, 5 seeds, nll l2 fdiv uduc, Table 4 "
+        "hyperparameters, 2e5 steps (needs a GPU or a cluster: --backend ray). --quick (= --config tiny) is "
+        "a smoke test in seconds whose numbers mean nothing. Explicit options override the preset. "
+        "Re-running with the same --out resumes; --report-only --out FOLDER recomputes every table and figure "
+        "from FOLDER/cells.jsonl. The headline is the Robust-AUC of the median curve; sac-utd (SAC at the "
+        "entry's update rate) is available via --algos."
+    )
 
 
 def build_parser() -> argparse.ArgumentParser:
@@ -46,21 +60,24 @@ def build_parser() -> argparse.ArgumentParser:
     p = argparse.ArgumentParser(
         prog="python -m sb3_uduc eval",
         description="Robustness sweep: train each algorithm on the nominal task, evaluate it on perturbed "
-        "tasks (Table 1 grids), report Robust-AUC. " + _DEFAULT_HELP,
+        "tasks (Table 1 grids), report Robust-AUC. " + _default_help(),
         formatter_class=DefaultsHelpFormatter,
     )
     what = p.add_argument_group("what to run (unset = the --config preset's value)")
     what.add_argument(
         "--config",
         default="default",
-        help="preset (default, paper, tiny) or a .yml of SweepConfig fields; default: the default preset",
+        help="preset (default, study, paper, tiny) or a .yml of SweepConfig fields; default: the default preset",
+    )
+    what.add_argument(
+        "--quick", action="store_true", help="smoke test: --config tiny (seconds; its numbers mean nothing)"
     )
     what.add_argument(
         "--task",
         default=None,
         help="task alias, name or base ID (walker_stand, walker_walk, humanoid_walk, cartpole_balance)",
     )
-    what.add_argument("--algos", nargs="+", default=None, help="algorithms: nll l2 fdiv uduc sac")
+    what.add_argument("--algos", nargs="+", default=None, help="algorithms: nll l2 fdiv uduc sac sac-utd")
     what.add_argument(
         "--seeds",
         type=int,
@@ -97,6 +114,42 @@ def build_parser() -> argparse.ArgumentParser:
         default=None,
         choices=("paper", "rwrl"),
         help="test ranges of humanoid friction/damping",
+    )
+    what.add_argument(
+        "--nominal-episodes",
+        type=int,
+        default=None,
+        help="deterministic episodes on the training env after training (the nominal return; 0 = none)",
+    )
+    what.add_argument(
+        "--train-eval-freq",
+        type=int,
+        default=None,
+        help="record a training curve every N env steps (0 = none; the walker presets: 2000)",
+    )
+    what.add_argument(
+        "--train-eval-episodes", type=int, default=None, help="episodes per training-curve point"
+    )
+    rep_group = p.add_argument_group("report (these do not change the cells: may differ between runs)")
+    rep_group.add_argument(
+        "--nominal-threshold",
+        default=None,
+        metavar="RETURN|auto|none",
+        help="flag training seeds whose nominal median return is below it (did not learn the nominal task); "
+        "auto = 600 on walker_stand, none elsewhere",
+    )
+    rep_group.add_argument(
+        "--alt-quantile",
+        default=None,
+        metavar="Q|none",
+        help="also report the Robust-AUC of the Q-quantile curve of the pooled episodes (e.g. 0.1); the median "
+        "curve stays the headline (the study preset: 0.1)",
+    )
+    rep_group.add_argument(
+        "--report-only",
+        action="store_true",
+        help="run nothing: recompute every table and figure of --out from its cells.jsonl (and the report "
+        "settings of its sweep.json), print them",
     )
     own = p.add_argument_group("evaluate your own model instead of training")
     own.add_argument("--model", default=None, help="path of a saved SAC / SACWithModel .zip")
@@ -148,8 +201,9 @@ def _list(console: Any) -> None:
     a.add_column("name")
     a.add_column("label")
     a.add_column("class")
+    a.add_column("what")
     for algo in ALGORITHMS.values():
-        a.add_row(algo.name, algo.label, algo.class_path)
+        a.add_row(algo.name, algo.label, algo.class_path, algo.description)
     console.print(a)
     console.print(
         "presets (--config): " + "; ".join(f"{k}: {json.dumps(v, default=str)}" for k, v in PRESETS.items())
@@ -168,6 +222,27 @@ def _default_out(cfg: Any, fingerprint: dict[str, Any]) -> Path:
     return Path("results") / "eval" / f"{get_task(cfg.task).alias}-{Path(str(cfg.preset)).stem}-{digest}"
 
 
+def _report_only(args: argparse.Namespace, console: Any) -> int:
+    """``--report-only``: recompute and print the tables of ``--out`` from its ``cells.jsonl``."""
+    from sb3_uduc.evaluation.report import print_report, report_folder
+
+    if args.out is None:
+        console.print("[red]error:[/red] --report-only needs --out FOLDER (a sweep's results folder)")
+        return 2
+    try:
+        report, files = report_folder(
+            args.out,
+            threshold="auto" if args.nominal_threshold is None else args.nominal_threshold,
+            alt_quantile="auto" if args.alt_quantile is None else args.alt_quantile,
+        )
+    except (ValueError, FileNotFoundError) as exc:
+        console.print(f"[red]error:[/red] {exc}")
+        return 2
+    print_report(report, console)
+    console.print(f"recomputed from {Path(args.out) / 'cells.jsonl'}: " + ", ".join(f.name for f in files))
+    return 0
+
+
 def main(argv: Sequence[str] | None = None) -> int:
     """Run the sweep from the command line.
 
@@ -182,6 +257,10 @@ def main(argv: Sequence[str] | None = None) -> int:
     if args.list:
         _list(console)
         return 0
+    if args.report_only:
+        return _report_only(args, console)
+    if args.quick:
+        args.config = "tiny"
     from sb3_uduc.evaluation.algorithms import ModelEnvMismatchError, UnknownAlgorithmError, saved_env_id
     from sb3_uduc.evaluation.sweep import (
         SweepLockedError,
@@ -191,7 +270,6 @@ def main(argv: Sequence[str] | None = None) -> int:
         hyperparams_rich_table,
         make_config,
         make_plan,
-        robust_auc_rich_table,
         run_sweep,
         sweep_fingerprint,
     )
@@ -232,6 +310,11 @@ def main(argv: Sequence[str] | None = None) -> int:
             model_path=args.model,
             model_class=args.model_class if args.model else None,
             env_id=env_id,
+            nominal_episodes=args.nominal_episodes,
+            train_eval_freq=args.train_eval_freq,
+            train_eval_episodes=args.train_eval_episodes,
+            nominal_threshold=args.nominal_threshold,
+            alt_quantile=args.alt_quantile,
         )
         plan = make_plan(cfg)
         out = Path(args.out) if args.out else _default_out(cfg, sweep_fingerprint(plan))
@@ -264,14 +347,14 @@ def main(argv: Sequence[str] | None = None) -> int:
     except (SweepMismatchError, SweepLockedError, ModelEnvMismatchError, ImportError) as exc:
         console.print(f"[red]error:[/red] {exc}")
         return 2
-    from sb3_uduc.envs import get_task
+    from sb3_uduc.evaluation.report import print_report
 
-    task = get_task(cfg.task)
-    headers = {p: task.params[p].short for p in result.params}
-    console.print(robust_auc_rich_table(result.auc, result.labels, result.params, headers))
+    if result.report is not None:
+        print_report(result.report, console)
     console.print(
         f"{result.n_done}/{result.n_cells} cells finished ({result.n_ran} in this run), "
-        f"wall time {time.perf_counter() - start:.0f} s. Files: {out}/summary.csv, robust_auc.csv, curves.png, cells.jsonl"
+        f"wall time {time.perf_counter() - start:.0f} s. Files: {out}/robust_auc.md, robust_auc.csv, "
+        "paired.csv, nominal.csv, summary.csv, curves.png, training_curves.png, cells.jsonl"
     )
     if result.failed:
         console.print(

@@ -5,14 +5,22 @@ A sweep is a set of **cells** (see :mod:`sb3_uduc.evaluation.cells`):
 * training cells ``(algo, seed)``: train one model on the nominal task (zoo config), save ``models/<algo>-seed<seed>.zip``;
 * evaluation cells ``(algo, seed, param, value)``: ``episodes`` deterministic episodes on the perturbed ID.
 
-The driver (:func:`run_sweep`) submits every cell whose inputs exist to a backend (``local`` process pool,
-``ray`` or ``serial``), appends one JSON line per finished cell to ``cells.jsonl``, and finally writes
-``summary.csv``, ``robust_auc.csv`` and ``curves.png``. Run again on the same folder, it skips every cell that
-has a row, so an interrupted sweep resumes where it stopped and ends with the same files as an uninterrupted one
-(every cell has its own seeds; tables are sorted and formatted with fixed decimals).
+Training cells also record the model's nominal return (``nominal_episodes`` deterministic episodes on the
+training env) and, with ``train_eval_freq > 0``, a training curve; the report flags algorithms whose seeds
+stay below ``nominal_threshold`` on the nominal task ("did not learn": their robustness means nothing).
 
-Presets (:data:`PRESETS`) are the named configurations of ``--config``: ``default`` (the small sweep of
-``make eval``), ``paper`` (the paper's protocol) and ``tiny`` (a smoke test in seconds).
+The driver (:func:`run_sweep`) submits every cell whose inputs exist to a backend (``local`` process pool,
+``ray`` or ``serial``), appends one JSON line per finished cell to ``cells.jsonl``, and finally writes the
+tables and figures of :mod:`sb3_uduc.evaluation.report` (``summary.csv``, ``robust_auc.csv``, ``paired.csv``,
+``nominal.csv``, ``robust_auc.md``, ``curves.png``, ``training_curves.png``, ...), all computed from the rows
+alone (``--report-only`` recomputes them from ``cells.jsonl``). Run again on the same folder, it skips every
+cell that has a row, so an interrupted sweep resumes where it stopped and ends with the same files as an
+uninterrupted one (every cell has its own seeds; tables are sorted and formatted with fixed decimals).
+
+Presets (:data:`PRESETS`) are the named configurations of ``--config``: ``default`` (``make eval``: MBPO,
+MBPO+UDUC and SAC on walker_stand, about 50 min on 2 cores, estimated), ``study`` (the CPU reproduction of the
+paper's Fig. 5 on walker_stand: 5 algorithms x 3 seeds, about 5 h on 2 cores, estimated), ``paper`` (the
+paper's protocol, for a GPU or a cluster) and ``tiny`` (a smoke test in seconds).
 """
 
 from __future__ import annotations
@@ -20,21 +28,14 @@ from __future__ import annotations
 import contextlib
 import hashlib
 import json
-import math
 import time
 from collections.abc import Iterator, Mapping, Sequence
 from dataclasses import asdict, dataclass, field, replace
 from pathlib import Path
 from typing import Any
 
-from sb3_uduc.envs import TaskSpec, canonical_value, format_env_id, get_task, parse_env_id
-from sb3_uduc.evaluation.aggregate import (
-    AUC_FIELDS,
-    SUMMARY_FIELDS,
-    aggregate,
-    atomic_write_text,
-    format_csv,
-)
+from sb3_uduc.envs import TaskSpec, format_env_id, get_task, parse_env_id
+from sb3_uduc.evaluation.aggregate import atomic_write_text
 from sb3_uduc.evaluation.algorithms import (
     check_model_env,
     check_overrides,
@@ -43,10 +44,28 @@ from sb3_uduc.evaluation.algorithms import (
     validate_algorithms,
 )
 from sb3_uduc.evaluation.backends import make_backend
-from sb3_uduc.evaluation.cells import CellStore, atomic_write_bytes, cell_key, eval_seed
+from sb3_uduc.evaluation.cells import (
+    CellStore,
+    atomic_write_bytes,
+    cell_key,
+    eval_seed,
+    nominal_seed,
+    train_curve_seed,
+)
+from sb3_uduc.evaluation.report import (
+    Report,
+    compute_report,
+    context_from_plan,
+    resolve_alt_quantile,
+    resolve_threshold,
+    robust_auc_rich_table,
+    task_grid,
+    write_report,
+)
 
 __all__ = [
     "PRESETS",
+    "PRESET_ESTIMATES",
     "USER_MODEL",
     "SweepConfig",
     "SweepLockedError",
@@ -58,6 +77,7 @@ __all__ = [
     "hyperparams_rich_table",
     "make_config",
     "make_plan",
+    "plan_report",
     "robust_auc_rich_table",
     "run_sweep",
     "sweep_fingerprint",
@@ -101,6 +121,21 @@ class SweepConfig:
     :param model_class: class of ``model_path``: ``"auto"`` or ``"module:Class"``
     :param env_id: training environment of ``model_path`` (default: the task's base ID)
     :param preset: name of the preset it started from (informational)
+    :param nominal_episodes: deterministic episodes on the training env after training, recorded in the
+        training row as the nominal return (0 = none)
+    :param train_eval_freq: record a training curve: every this many env steps, ``train_eval_episodes``
+        deterministic episodes on a copy of the training env (0 = no curve). Cost: ``timesteps /
+        train_eval_freq * train_eval_episodes`` episodes per training cell (walker, 2e4 steps, every 2000
+        steps, 5 episodes: 50 episodes, about 30 s)
+    :param train_eval_episodes: episodes per training-curve point
+    :param nominal_threshold: flag training cells whose nominal median return is below it ("did not learn the
+        nominal task"): a return, ``"auto"`` (600 on walker_stand, none elsewhere:
+        :data:`sb3_uduc.evaluation.report.NOMINAL_THRESHOLDS`) or ``None`` / ``"none"`` (no flags);
+        :func:`make_config` resolves ``"auto"``. A report setting: it does not change the cells
+    :param alt_quantile: also report the Robust-AUC of this quantile curve of the pooled episodes (e.g. 0.1);
+        the median curve stays the headline; ``None`` / ``"none"`` = not reported. A report setting
+    :param bootstrap_resamples: resamples of the paired-difference bootstrap (a report setting)
+    :param bootstrap_seed: seed of that bootstrap (a report setting)
     """
 
     task: str = "walker_stand"
@@ -118,6 +153,13 @@ class SweepConfig:
     model_class: str = "auto"
     env_id: str | None = None
     preset: str = "custom"
+    nominal_episodes: int = 10
+    train_eval_freq: int = 0
+    train_eval_episodes: int = 5
+    nominal_threshold: float | str | None = "auto"
+    alt_quantile: float | str | None = None
+    bootstrap_resamples: int = 10_000
+    bootstrap_seed: int = 0
 
     def to_dict(self) -> dict[str, Any]:
         """JSON-serializable form.
@@ -129,18 +171,25 @@ class SweepConfig:
         return json.loads(json.dumps(d))
 
 
-#: ``--config`` presets. ``default`` is ``make eval``'s sweep (about 15 minutes on 2 cores); ``paper`` is the
-#: paper's protocol (Table 1 grid of 20 values, 100 episodes, 5 seeds, Table 4 hyperparameters);
-#: ``tiny`` is a seconds-long smoke test on the cart-pole.
+#: ``--config`` presets (times are estimates from the training runs' speed, see :data:`PRESET_ESTIMATES`):
+#:
+#: * ``default`` -- ``make eval``: walker_stand, MBPO, MBPO+UDUC and SAC (1 update/step), 1 seed, the CPU zoo
+#:   entry (``UDUC/WalkerStand-v0@cpu``, 2e4 steps), all four parameters x 10 values x 10 episodes;
+#: * ``study`` -- the CPU reproduction of the paper's Fig. 5: nll l2 fdiv uduc sac, 3 seeds, the same entry and
+#:   grid, nominal threshold 600, the 10%-quantile Robust-AUC as the alternative reading;
+#: * ``paper`` -- the paper's protocol (Table 1 grid of 20 values, 100 episodes, 5 seeds, Table 4
+#:   hyperparameters, 2e5 steps): for a GPU or a cluster;
+#: * ``tiny`` -- a seconds-long smoke test on the cart-pole (``--quick``).
 PRESETS: dict[str, dict[str, Any]] = {
     "default": {
         "task": "walker_stand",
         "algos": ("nll", "uduc", "sac"),
         "seeds": (0,),
-        "episodes": 5,
-        "grid_points": 5,
+        "episodes": 10,
+        "grid_points": 10,
         "zoo_variant": "cpu",
-        "timesteps": 10000,
+        "train_eval_freq": 2000,
+        "train_eval_episodes": 5,
     },
     "paper": {
         "task": "walker_stand",
@@ -149,6 +198,8 @@ PRESETS: dict[str, dict[str, Any]] = {
         "episodes": 100,
         "grid_points": 20,
         "zoo_variant": "paper",
+        "train_eval_freq": 10000,
+        "train_eval_episodes": 10,
     },
     "tiny": {
         "task": "cartpole_balance",
@@ -157,8 +208,39 @@ PRESETS: dict[str, dict[str, Any]] = {
         "episodes": 2,
         "grid_points": 2,
         "timesteps": 200,
+        "nominal_episodes": 2,
+        "train_eval_freq": 100,
+        "train_eval_episodes": 1,
         "hyperparams": {"learning_starts": 50, "batch_size": 32, "policy_kwargs": {"net_arch": [16, 16]}},
     },
+    "study": {
+        "task": "walker_stand",
+        "algos": ("nll", "l2", "fdiv", "uduc", "sac"),
+        "seeds": (0, 1, 2),
+        "episodes": 10,
+        "grid_points": 10,
+        "zoo_variant": "cpu",
+        "train_eval_freq": 2000,
+        "train_eval_episodes": 5,
+        "nominal_threshold": 600.0,
+        "alt_quantile": 0.1,
+    },
+}
+
+#: Estimated wall time of the walker presets on 2 cores with 2 workers (not measured end to end). From the
+#: sample-efficiency runs on ``UDUC/WalkerStand-v0@cpu`` (2e4 steps, one core each): a SACWithModel cell
+#: about 40 min, a SAC cell (1 update/step) about 4 min; one 1000-step walker episode about 0.6 s (measured
+#: with the 2x256 policy on a loaded core), 10 nominal + 10 x 5 training-curve episodes per training cell.
+PRESET_ESTIMATES: dict[str, str] = {
+    "default": (
+        "about 50 min on 2 cores (estimate: 2x40 min SACWithModel + 4 min SAC training, in parallel about "
+        "44 min; 1200 evaluation episodes of ~0.6 s, about 6 min on 2 workers)"
+    ),
+    "study": (
+        "about 5 h on 2 cores (estimate: 12 SACWithModel cells x 40 min + 3 SAC cells x 4 min = 8.2 h of "
+        "training on one core, 6000 evaluation episodes ~1 h, 15 x 60 training-time episodes ~10 min: "
+        "~9.4 core-hours on 2 workers; assumes l2/fdiv train as fast as nll)"
+    ),
 }
 
 
@@ -205,9 +287,11 @@ def make_config(preset: str = "default", **overrides: Any) -> SweepConfig:
 
     :param preset: a :data:`PRESETS` name or a YAML file of :class:`SweepConfig` fields (optionally
         ``base: <preset>``)
-    :param overrides: :class:`SweepConfig` fields; ``None`` values are ignored (= keep the preset's);
-        ``hyperparams`` are merged into the preset's (a key given here replaces the preset's value)
-    :return: the validated configuration
+    :param overrides: :class:`SweepConfig` fields; ``None`` values are ignored (= keep the preset's: pass
+        ``"none"`` to switch ``nominal_threshold`` / ``alt_quantile`` off); ``hyperparams`` are merged into the
+        preset's (a key given here replaces the preset's value)
+    :return: the validated configuration (``nominal_threshold`` and ``alt_quantile`` resolved to a number or
+        ``None``)
     :raises UnknownPresetError: unknown preset
     :raises ValueError: unknown task/parameter (:class:`sb3_uduc.envs.EnvSpecError`), bad counts, hyperparameters
         that no algorithm of the sweep takes or invalid values
@@ -251,10 +335,28 @@ def make_config(preset: str = "default", **overrides: Any) -> SweepConfig:
         raise ValueError(f"timesteps must be >= 1, got {cfg.timesteps}")
     if cfg.model_path and not Path(cfg.model_path).is_file():
         raise FileNotFoundError(f"--model {cfg.model_path!r}: no such file")
+    for name, low in (("nominal_episodes", 0), ("train_eval_freq", 0), ("train_eval_episodes", 1)):
+        value = getattr(cfg, name)
+        if isinstance(value, bool) or not isinstance(value, int) or value < low:
+            raise ValueError(f"{name} must be an integer >= {low}, got {value!r}")
+    if isinstance(cfg.bootstrap_resamples, bool) or not (
+        isinstance(cfg.bootstrap_resamples, int) and cfg.bootstrap_resamples >= 1
+    ):
+        raise ValueError(f"bootstrap_resamples must be an integer >= 1, got {cfg.bootstrap_resamples!r}")
+    threshold = resolve_threshold(cfg.nominal_threshold, task)
+    alt_quantile = resolve_alt_quantile(cfg.alt_quantile)
     if not cfg.model_path:
         check_overrides(explicit, algos)  # an explicit key is taken by one of this sweep's algorithms
         check_overrides(cfg.hyperparams)  # the preset's by some algorithm (no typos)
-    return replace(cfg, task=task.name, params=params, algos=algos, seeds=tuple(int(s) for s in cfg.seeds))
+    return replace(
+        cfg,
+        task=task.name,
+        params=params,
+        algos=algos,
+        seeds=tuple(int(s) for s in cfg.seeds),
+        nominal_threshold=threshold,
+        alt_quantile=alt_quantile,
+    )
 
 
 def _training_task(cfg: SweepConfig) -> TaskSpec:
@@ -315,12 +417,7 @@ def make_plan(config: SweepConfig) -> SweepPlan:
     nominal_env_id = config.env_id or task.base_id
     base_params = parse_env_id(nominal_env_id)[1] if config.env_id else {}
     nominal = {name: base_params.get(name, p.nominal) for name, p in task.params.items()}
-    params = list(config.params) or list(task.params)
-    params = [p for p in task.params if p in params]  # task order
-    grid: dict[str, list[float]] = {}
-    for name in params:
-        raw = task.params[name].test_grid(n=config.grid_points, convention=config.range_convention)
-        grid[name] = sorted({canonical_value(float(v)) for v in raw})
+    grid = task_grid(task, list(config.params), config.grid_points, config.range_convention)
     train: dict[str, dict[str, Any]] = {}
     evals: dict[str, dict[str, Any]] = {}
     labels: dict[str, str] = {}
@@ -348,6 +445,11 @@ def make_plan(config: SweepConfig) -> SweepPlan:
                     "kwargs": kwargs,
                     "timesteps": n_timesteps,
                     "model_relpath": rel,
+                    "nominal_episodes": config.nominal_episodes,
+                    "nominal_seed": nominal_seed(config.eval_seed, seed),
+                    "train_eval_freq": config.train_eval_freq,
+                    "train_eval_episodes": config.train_eval_episodes,
+                    "train_eval_seed": train_curve_seed(config.eval_seed, seed),
                 }
                 train[cell_key(payload)] = payload
                 sources[(algo, seed)] = (spec.class_path, rel)
@@ -422,7 +524,8 @@ def hyperparams_rich_table(
 
 
 def sweep_fingerprint(plan: SweepPlan) -> dict[str, Any]:
-    """Settings that change the content of cells (algorithms, seeds and parameters may be added later).
+    """Settings that change the content of cells (algorithms, seeds and parameters may be added later; the
+    report settings -- ``nominal_threshold``, ``alt_quantile``, bootstrap -- may change between runs).
 
     A results folder records it in ``sweep.json``; resuming with a different fingerprint is refused.
 
@@ -440,6 +543,9 @@ def sweep_fingerprint(plan: SweepPlan) -> dict[str, Any]:
         "zoo_variant": cfg.zoo_variant,
         "timesteps": cfg.timesteps,
         "hyperparams": dict(cfg.hyperparams),
+        "nominal_episodes": cfg.nominal_episodes,
+        "train_eval_freq": cfg.train_eval_freq,
+        "train_eval_episodes": cfg.train_eval_episodes,
     }
     if cfg.model_path:
         fp["model_sha256"] = _sha256_file(Path(cfg.model_path))
@@ -517,6 +623,7 @@ class SweepResult:
     :param failed: ``(cell key, error message)`` of cells that raised (rerun to retry)
     :param interrupted: stopped early (``max_cells`` or Ctrl-C)
     :param wall_s: duration of this call
+    :param report: every table of the sweep (:class:`sb3_uduc.evaluation.report.Report`)
     """
 
     out: Path
@@ -530,6 +637,7 @@ class SweepResult:
     failed: list[tuple[str, str]]
     interrupted: bool
     wall_s: float
+    report: Report | None = None
 
     @property
     def complete(self) -> bool:
@@ -537,91 +645,45 @@ class SweepResult:
         return self.n_done == self.n_cells
 
 
+def plan_report(plan: SweepPlan, store: CellStore) -> Report:
+    """Every table of a sweep, from the finished cells of its plan.
+
+    Only the cells of ``plan`` are used (a folder may hold more, from a larger earlier sweep).
+
+    :param plan: the sweep plan
+    :param store: the finished cells
+    :return: the report
+    """
+    keys = sorted(plan.train) + sorted(plan.evals)
+    return compute_report([store.rows[k] for k in keys if k in store], context_from_plan(plan))
+
+
 def write_outputs(
     plan: SweepPlan, store: CellStore, out: Path
 ) -> tuple[list[dict[str, Any]], list[dict[str, Any]]]:
-    """Write ``summary.csv``, ``robust_auc.csv`` and ``curves.png`` from the finished evaluation cells.
-
-    Only the cells of ``plan`` are used (a folder may hold more, from a larger earlier sweep).
+    """Write every table and figure (:func:`sb3_uduc.evaluation.report.write_report`) of the finished cells.
 
     :param plan: the sweep plan
     :param store: the finished cells
     :param out: results folder
     :return: ``(summary rows, robust-AUC rows)``
     """
-    from sb3_uduc.evaluation.plots import plot_testing_curves
-
-    rows = [store.rows[k] for k in sorted(plan.evals) if k in store]
-    summary, auc = aggregate(
-        rows, plan.task.max_episode_reward, plan.grid, algo_order=plan.algos, param_order=plan.params
-    )
-    atomic_write_text(out / "summary.csv", format_csv(summary, SUMMARY_FIELDS))
-    atomic_write_text(out / "robust_auc.csv", format_csv(auc, AUC_FIELDS))
-    if summary:
-        plot_testing_curves(
-            summary,
-            auc,
-            out / "curves.png",
-            nominal={p: plan.nominal[p] for p in plan.params},
-            labels=plan.labels,
-            title=f"{plan.task.name}: testing curves (median, 25-75%)",
-            max_reward=plan.task.max_episode_reward,
-            param_order=plan.params,
-            algo_order=plan.algos,
-        )
-    return summary, auc
+    report = plan_report(plan, store)
+    write_report(report, out)
+    return report.summary, report.auc
 
 
-def robust_auc_rich_table(
-    auc: Sequence[Mapping[str, Any]],
-    labels: Mapping[str, str],
-    params: Sequence[str],
-    headers: Mapping[str, str] | None = None,
-) -> Any:
-    """Robust-AUC per algorithm x parameter as a ``rich`` table (best per column in bold).
+def _train_line(key: str, row: Mapping[str, Any]) -> str:
+    """The console line of a finished training cell (time, evaluation time, nominal return)."""
+    import numpy as np
 
-    Each cell shows the Robust-AUC of the median curve and, with more than one seed, ``± std`` over seeds.
-
-    :param auc: Robust-AUC rows
-    :param labels: algorithm -> label
-    :param params: column order
-    :param headers: parameter -> column title (default: the parameter name)
-    :return: a :class:`rich.table.Table`
-    """
-    from rich.table import Table
-
-    table = Table(title="Robust-AUC (median curve; ± std over seeds)")
-    table.add_column("algorithm", no_wrap=True)
-    for p in params:
-        table.add_column((headers or {}).get(p, p), justify="right")
-    table.add_column("mean", justify="right")
-    algos = list(dict.fromkeys(r["algo"] for r in auc))
-    by = {(r["algo"], r["param"]): r for r in auc}
-    best = {}
-    for p in params:
-        vals = [
-            by[(a, p)]["robust_auc"]
-            for a in algos
-            if (a, p) in by and not math.isnan(by[(a, p)]["robust_auc"])
-        ]
-        best[p] = max(vals) if vals else None
-    for a in algos:
-        cells, vals = [], []
-        for p in params:
-            r = by.get((a, p))
-            if r is None or math.isnan(r["robust_auc"]):
-                cells.append("-")
-                continue
-            text = f"{r['robust_auc']:.3f}"
-            if r["n_seeds"] > 1:
-                text += f" ± {r['seed_std']:.3f}"
-            if not r["complete"]:
-                text += " (partial)"
-            cells.append(f"[bold]{text}[/bold]" if r["robust_auc"] == best[p] else text)
-            vals.append(r["robust_auc"])
-        mean = f"{sum(vals) / len(vals):.3f}" if vals else "-"
-        table.add_row(labels.get(a, a), *cells, mean)
-    return table
+    last = row.get("last_train_reward")
+    parts = [f"last training episode reward {'-' if last is None else format(last, '.1f')}"]
+    if row.get("nominal_rewards"):
+        parts.append(f"nominal median return {float(np.median(row['nominal_rewards'])):.1f}")
+    if row.get("eval_s"):
+        parts.append(f"{row['eval_s']:.0f} s of it evaluating")
+    return f"trained {key} in {row['wall_s']:.0f} s ({'; '.join(parts)})"
 
 
 def run_sweep(
@@ -759,11 +821,7 @@ def _run_locked(
                                 handles[(row["algo"], row["seed"])] = engine.put_model(data)
                             store.append(row)
                             bar.advance(bar_train)
-                            last = row["last_train_reward"]
-                            console.print(
-                                f"trained {key} in {row['wall_s']:.0f} s (last training episode reward "
-                                f"{'-' if last is None else format(last, '.1f')})"
-                            )
+                            console.print(_train_line(key, row))
                             ready = [
                                 k
                                 for k in blocked
@@ -790,12 +848,13 @@ def _run_locked(
         for key in blocked:
             if not interrupted:
                 failed.append((key, "its training cell failed"))
-    summary, auc = write_outputs(plan, store, out)
+    report = plan_report(plan, store)
+    write_report(report, out)
     n_done = sum(1 for k in (*plan.train, *plan.evals) if k in store)
     return SweepResult(
         out=out,
-        summary=summary,
-        auc=auc,
+        summary=report.summary,
+        auc=report.auc,
         labels=plan.labels,
         params=plan.params,
         n_cells=n_cells,
@@ -804,4 +863,5 @@ def _run_locked(
         failed=failed,
         interrupted=interrupted,
         wall_s=time.perf_counter() - start,
+        report=report,
     )
