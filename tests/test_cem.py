@@ -76,6 +76,32 @@ def test_cem_improves_on_random_actions_on_the_nominal_task() -> None:
     assert np.mean(cem_returns) > np.mean(random_returns) + 20
 
 
+def test_the_nominal_model_balances_short_and_long_poles_but_not_a_heavy_one() -> None:
+    """Issue 14 point 2 (docs/cartpole_length.md): a CEM on the NOMINAL model (m = 0.1, l = 1.0, no learning)
+    balances the ends of the test length range for the full 100 steps, since the length only rescales the
+    pole's time; a 10 kg pole, which needs ten times the holding force, falls."""
+    returns = {}
+    for key, env_kwargs in (
+        ("short", {"pole_length": 0.3}),
+        ("long", {"pole_length": 3.0}),
+        ("heavy", {"pole_mass": 10.0}),
+    ):
+        planner = CEMPlanner(
+            CartpolePhysicsEnsemble.single(3),
+            horizon=15,
+            iterations=3,
+            population=64,
+            particles=3,
+            termination_fn=cartpole_terminated,
+            seed=0,
+        )
+        returns[key] = _episode_return(
+            CartpoleBalanceEnv.make(**env_kwargs), lambda obs, p=planner: p.predict(obs)[0], 10
+        )
+    assert returns["short"] == 100.0 and returns["long"] == 100.0
+    assert returns["heavy"] < 60.0
+
+
 def test_sb3_evaluate_policy_runs_the_planner() -> None:
     model = CartpolePhysicsEnsemble.single(3)
     planner = CEMPlanner(

@@ -14,6 +14,9 @@ The equations are those of gymnasium's ``CartPole`` (Barto, Sutton & Anderson 19
 Lengths: ``pole_length`` is the **full** pole length ``l`` (the paper's l, nominal 1.0). gymnasium's
 ``length = 0.5`` is the *half* length, so the nominal task (m = 0.1, l = 1.0) has exactly gymnasium's
 default physics. Inside the equations ``half = pole_length / 2`` is used wherever gymnasium uses ``length``.
+At ``theta_dot = 0`` the length only rescales the pole's angular acceleration (``1 / half``); the force that
+holds the pole, ``(cart_mass + m) g tan(theta)``, does not depend on it. That is why a controller with the
+nominal length balances every length in [0.3, 3] (docs/cartpole_length.md; tests/test_cartpole_dynamics.py).
 
 Termination (a choice; the paper only says "reward is 1 for an upright state otherwise 0"): by default the
 episode *terminates* when the state leaves the upright limits (the step that leaves them earns 0), so the
