@@ -10,6 +10,12 @@ hyperparameters), ``monitor.csv`` (training episodes), ``progress.csv`` (SB3 log
 wall time and its breakdown) and, every ``--save-freq`` env steps, a checkpoint (``checkpoint.zip``, its
 replay buffer and, for SACWithModel, its synthetic buffer; each replaced atomically by the next).
 
+Domain randomization (``--randomize narrow|wide|PARAM=LO:HI[:log] ...``, see
+:mod:`sb3_uduc.evaluation.dr`): the model trains on ``make_env(--env, randomize=...)``, new physics at every
+episode; the resolved ranges are written to ``config.yml`` (so ``--resume`` rebuilds the same randomized env)
+and ``results.json``, the run folder is ``<env>-dr_<seed>``, and the final evaluation stays on the nominal,
+unrandomized ``--env``.
+
 Run folders are never overwritten: when ``<env>_<seed>`` already holds a run, the next free
 ``<env>_<seed>_<k>`` (k = 2, 3, ...) is used and printed. ``--resume RUN_FOLDER`` continues an interrupted
 run from its checkpoint (model, replay buffers, schedule) to the ``n_timesteps`` in its ``config.yml``, with
@@ -197,6 +203,17 @@ def build_parser() -> argparse.ArgumentParser:
         default=None,
         help="training steps, > 0 (default: the entry's n_timesteps)",
     )
+    p.add_argument(
+        "--randomize",
+        nargs="+",
+        default=None,
+        metavar="RANGE",
+        help="train with domain randomization (new physics at every episode; suite envs only). RANGE: a name "
+        "(narrow: a third of each test range around the nominal value; wide: Table 1's whole test range; both "
+        "draw every parameter of the task) or PARAM=LO:HI[:log] items, e.g. thigh_length=0.15:0.4 "
+        "joint_damping=0.1:3.4:log (unlisted parameters stay nominal). The final evaluation stays on the "
+        "nominal env",
+    )
     p.add_argument("--seed", type=int, default=0, help="random seed (>= 0)")
     p.add_argument(
         "--hyperparams",
@@ -266,6 +283,7 @@ def run(args: argparse.Namespace) -> dict[str, Any]:
     from stable_baselines3.common.vec_env import DummyVecEnv
 
     from sb3_uduc.envs import make_env
+    from sb3_uduc.evaluation.dr import describe_dr_ranges
 
     console = Console()
     try:
@@ -281,9 +299,11 @@ def run(args: argparse.Namespace) -> dict[str, Any]:
     if has_tb:
         formats.append("tensorboard")
     model.set_logger(configure(str(run_dir), formats))
+    dr_ranges = getattr(args, "dr_ranges", None)
     console.print(
         f"[bold]{args.algo}[/bold] on [cyan]{args.env}[/cyan] for {n_timesteps} steps "
         f"(variant {args.variant or 'paper'}, seed {args.seed}) -> {run_dir}"
+        + (f"\n  domain randomization: {describe_dr_ranges(dr_ranges)}" if dr_ranges else "")
         + (f"  [yellow]resumed at step {done}[/yellow]" if done else "")
         + ("" if has_tb else "  [dim](tensorboard not installed: csv logs only)[/dim]")
     )
@@ -313,9 +333,11 @@ def run(args: argparse.Namespace) -> dict[str, Any]:
         "wall_time_s": wall,
         "timings": timings,
     }
+    if dr_ranges:
+        results["randomize"] = dr_ranges
     if done:
         results["resumed_at"] = done
-    if args.eval_episodes > 0:
+    if args.eval_episodes > 0:  # on the nominal env, also after domain randomization
         eval_env = DummyVecEnv([lambda: Monitor(make_env(args.env))])
         eval_env.seed(EVAL_SEED_OFFSET + int(args.seed))
         mean, std = evaluate_policy(model, eval_env, n_eval_episodes=args.eval_episodes, deterministic=True)
@@ -352,7 +374,6 @@ def _setup(args: argparse.Namespace) -> tuple[Any, int, Path]:
     from stable_baselines3 import SAC
     from stable_baselines3.common.monitor import Monitor
 
-    from sb3_uduc.envs import make_env
     from sb3_uduc.hyperparams import validate_hyperparams
     from sb3_uduc.sac_with_model import SACWithModel
 
@@ -368,7 +389,10 @@ def _setup(args: argparse.Namespace) -> tuple[Any, int, Path]:
         n_timesteps = int(args.n_timesteps)
     if n_timesteps is None:
         raise ValueError(f"no n_timesteps for {args.env!r} in the zoo entry: pass -n/--n-timesteps")
-    run_dir = new_run_dir(Path(args.log_folder) / args.algo, f"{_slug(args.env)}_{args.seed}")
+    args.dr_ranges = _randomize_ranges(args.env, args.randomize)
+    dr = {"randomize": args.dr_ranges} if args.dr_ranges else {}
+    name = f"{_slug(args.env)}{'-dr' if dr else ''}_{args.seed}"
+    run_dir = new_run_dir(Path(args.log_folder) / args.algo, name)
     (run_dir / "config.yml").write_text(
         yaml.safe_dump(
             {
@@ -377,12 +401,13 @@ def _setup(args: argparse.Namespace) -> tuple[Any, int, Path]:
                 "n_timesteps": n_timesteps,
                 "seed": args.seed,
                 "variant": args.variant,
+                **dr,
                 **_plain(kwargs),
             },
             sort_keys=False,
         )
     )
-    env = Monitor(make_env(args.env), str(run_dir / "monitor.csv"))
+    env = Monitor(_train_env(args.env, args.dr_ranges), str(run_dir / "monitor.csv"))
     policy = kwargs.pop("policy")
     if args.algo == "sac":
         model: Any = SAC(policy, env, seed=args.seed, device=args.device, verbose=args.verbose, **kwargs)
@@ -391,6 +416,33 @@ def _setup(args: argparse.Namespace) -> tuple[Any, int, Path]:
             policy, env, seed=args.seed, device=args.device, verbose=args.verbose, zoo_variant=None, **kwargs
         )
     return model, n_timesteps, run_dir
+
+
+def _randomize_ranges(env_id: str, items: Sequence[str] | None) -> dict[str, list[Any]] | None:
+    """``--randomize`` items -> the resolved DR ranges (``None`` without the option), checked before any run
+    folder or env exists."""
+    if not items:
+        return None
+    from sb3_uduc.envs import EnvSpecError, parse_env_id
+    from sb3_uduc.evaluation.dr import parse_dr_items, resolve_dr_ranges
+
+    try:
+        task, fixed = parse_env_id(env_id)
+    except EnvSpecError as exc:
+        raise ValueError(
+            f"--randomize needs a suite env ID (UDUC/WalkerStand-v0, UDUC/CartpoleBalance-v0, ...), got --env "
+            f"{env_id!r}: {exc}"
+        ) from None
+    return resolve_dr_ranges(task, parse_dr_items(items), fixed=fixed, where="--randomize")
+
+
+def _train_env(env_id: str, dr_ranges: Mapping[str, Sequence[Any]] | None) -> Any:
+    """The training env: ``env_id``, randomized over ``dr_ranges`` when given."""
+    from sb3_uduc.envs import make_env
+
+    if dr_ranges:
+        return make_env(env_id, randomize={k: tuple(v) for k, v in dr_ranges.items()})
+    return make_env(env_id)
 
 
 def new_run_dir(parent: Path, name: str) -> Path:
@@ -453,7 +505,6 @@ def _resume(args: argparse.Namespace) -> tuple[Any, int, Path]:
     from stable_baselines3 import SAC
     from stable_baselines3.common.monitor import Monitor
 
-    from sb3_uduc.envs import make_env
     from sb3_uduc.sac_with_model import SACWithModel
 
     run_dir = Path(args.resume)
@@ -476,7 +527,15 @@ def _resume(args: argparse.Namespace) -> tuple[Any, int, Path]:
     args.seed = int(config.get("seed", args.seed))
     args.variant = config.get("variant", args.variant)
     n_timesteps = int(config["n_timesteps"])
-    env = Monitor(make_env(args.env), str(run_dir / "monitor.csv"), override_existing=False)
+    args.dr_ranges = config.get("randomize") or None  # the run's own DR ranges
+    given = _randomize_ranges(args.env, getattr(args, "randomize", None))
+    if given is not None and given != args.dr_ranges:
+        raise ValueError(
+            f"--resume {args.resume}: --randomize {' '.join(args.randomize)} contradicts the run's "
+            f"{'ranges ' + json.dumps(args.dr_ranges) if args.dr_ranges else 'nominal training (no --randomize)'}"
+            " (drop --randomize: the run's config.yml fixes it)"
+        )
+    env = Monitor(_train_env(args.env, args.dr_ranges), str(run_dir / "monitor.csv"), override_existing=False)
     cls: Any = SAC if args.algo == "sac" else SACWithModel
     model = cls.load(run_dir / CHECKPOINT_ZIP, env=env, device=args.device)
     model.load_replay_buffer(run_dir / CHECKPOINT_BUFFER)

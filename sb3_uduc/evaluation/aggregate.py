@@ -13,7 +13,8 @@ Aggregation (paper Fig. 5: "median and 25%-75%-quantile shading by running on 10
 * per ``(algo, param)`` against a baseline (``paired.csv``, :func:`paired_differences`): the per-seed
   differences ``AUC_algo(seed) - AUC_baseline(seed)`` -- paired, because both models of a seed meet the same
   evaluation episodes (common random numbers) -- their mean and a seeded percentile-bootstrap interval over
-  seeds (:func:`bootstrap_mean_ci`);
+  seeds (:func:`bootstrap_mean_ci`); the report adds a few fixed pairs with other baselines
+  (:data:`sb3_uduc.evaluation.report.EXTRA_PAIRS`, e.g. ``uduc-dr - nll-dr``) in the same columns;
 * per training cell (``nominal.csv``, :func:`nominal_table`): the nominal return (median of its
   ``nominal_rewards``) and whether it is below the sweep's ``nominal_threshold`` ("did not learn the nominal
   task"); per algorithm (:func:`nominal_by_algo`) the median over seeds and how many seeds are below;
@@ -306,6 +307,7 @@ def paired_differences(
     confidence: float = 0.95,
     algo_order: Sequence[str] = (),
     param_order: Sequence[str] = (),
+    algos: Sequence[str] | None = None,
 ) -> list[dict[str, Any]]:
     """Paired per-seed Robust-AUC differences to a baseline, with a bootstrap interval over seeds.
 
@@ -320,6 +322,7 @@ def paired_differences(
     :param confidence: interval coverage
     :param algo_order: output order of the algorithms
     :param param_order: output order of the parameters
+    :param algos: only these algorithms minus the baseline (``None``: every algorithm of the rows)
     :return: one dict per ``(algo, param)`` with :data:`PAIRED_FIELDS` (``algo != baseline``); ``diff_*`` NaN
         without pairs, ``ci_*`` NaN with fewer than 2 pairs
     """
@@ -331,7 +334,7 @@ def paired_differences(
     out = []
     for (algo, param), mine in auc.items():
         base = auc.get((baseline, param))
-        if algo == baseline or base is None:
+        if algo == baseline or base is None or (algos is not None and algo not in algos):
             continue
         seeds = sorted(set(mine) & set(base))
         d = np.array([mine[s] - base[s] for s in seeds])

@@ -11,6 +11,13 @@ matching ``model_loss``. Two model-free references are built as :class:`sb3_uduc
 * ``sac-utd`` ("SAC (matched UTD)"): the entry's ``gradient_steps``, i.e. the model-based learners' update
   rate, to tell the gain of the model apart from the gain of the extra updates.
 
+Domain randomization (DR, :mod:`sb3_uduc.evaluation.dr`): ``sac-dr`` ("SAC+DR"), ``nll-dr`` ("MBPO+DR") and
+``uduc-dr`` ("MBPO+UDUC+DR") are ``sac``, ``nll`` and ``uduc`` -- same class, fixed keyword arguments and zoo
+entry -- trained on the randomized task ``make_env(<training env>, randomize=<the sweep's dr_ranges>)``
+(:attr:`AlgorithmSpec.randomized`); for the model-based ones the ensemble then sees data from many physics.
+Their nominal return, training curve and evaluation cells use the same unrandomized envs as every other
+algorithm.
+
 Hyperparameters come from the zoo configs (:func:`sb3_uduc.config.load_zoo_config`); the SAC references get
 the same entry with the model-specific keys removed (only the keyword arguments of
 :meth:`sb3_uduc.fast_sac.FastSAC.valid_kwargs` are kept), so that all share the actor/critic settings.
@@ -34,6 +41,7 @@ from stable_baselines3.common.base_class import BaseAlgorithm
 __all__ = [
     "ALGORITHMS",
     "FALLBACK_SAC_KWARGS",
+    "RANDOMIZED_ALGORITHMS",
     "SWEEP_OWNED_KWARGS",
     "AlgorithmSpec",
     "ModelEnvMismatchError",
@@ -74,6 +82,8 @@ class AlgorithmSpec:
     :param model_based: whether the class is ``SACWithModel`` (uses the full zoo entry) or a model-free SAC
         (keeps only the keyword arguments :meth:`sb3_uduc.fast_sac.FastSAC.valid_kwargs` lists)
     :param description: one line for ``--list`` and the docs
+    :param randomized: trained on the domain-randomized task (the sweep's ``dr_ranges``) instead of the
+        nominal one; evaluated like the others
     """
 
     name: str
@@ -82,6 +92,7 @@ class AlgorithmSpec:
     fixed_kwargs: Mapping[str, Any] = field(default_factory=dict)
     model_based: bool = True
     description: str = ""
+    randomized: bool = False
 
     def load_class(self) -> type[BaseAlgorithm]:
         """Import the algorithm class.
@@ -120,7 +131,35 @@ ALGORITHMS: dict[str, AlgorithmSpec] = {
         model_based=False,
         description="FastSAC at the zoo entry's gradient_steps (the model-based learners' update rate)",
     ),
+    "nll-dr": AlgorithmSpec(
+        "nll-dr",
+        "MBPO+DR",
+        _SWM,
+        {"model_loss": "nll"},
+        description="nll trained with domain randomization (the sweep's dr_ranges)",
+        randomized=True,
+    ),
+    "uduc-dr": AlgorithmSpec(
+        "uduc-dr",
+        "MBPO+UDUC+DR",
+        _SWM,
+        {"model_loss": "uduc"},
+        description="uduc trained with domain randomization (the sweep's dr_ranges)",
+        randomized=True,
+    ),
+    "sac-dr": AlgorithmSpec(
+        "sac-dr",
+        "SAC+DR",
+        _FAST_SAC,
+        {"gradient_steps": 1},
+        model_based=False,
+        description="sac (FastSAC, 1 gradient step per env step) trained with domain randomization",
+        randomized=True,
+    ),
 }
+
+#: Algorithms trained on the domain-randomized task (:attr:`AlgorithmSpec.randomized`).
+RANDOMIZED_ALGORITHMS: tuple[str, ...] = tuple(name for name, spec in ALGORITHMS.items() if spec.randomized)
 
 #: SAC settings used when no zoo config can be loaded for an environment (e.g. ``Pendulum-v1``) or the
 #: zoo loader is not installed: small networks, suitable for short smoke runs only.

@@ -4,7 +4,10 @@
   records the model's **nominal return** (``nominal_rewards``: ``nominal_episodes`` deterministic episodes on
   the training env, after training) and, with ``train_eval_freq > 0``, a **training curve**
   (``train_curve``: every ``train_eval_freq`` env steps, ``train_eval_episodes`` deterministic episodes on a
-  separate copy of the training env).
+  separate copy of the training env). A domain-randomization cell (payload ``randomize``: the ``*-dr``
+  algorithms) trains on ``make_env(env_id, randomize=...)`` (:func:`make_train_env`) and records the ranges
+  in its row (``randomize``); its nominal return and training curve are still played on the nominal,
+  unrandomized ``env_id``, like every other cell's.
 * An **evaluation cell** ``(algo, seed, param, value)`` runs ``n_episodes`` deterministic episodes of that
   model on the perturbed task ID.
 
@@ -43,6 +46,7 @@ __all__ = [
     "evaluate_episodes",
     "init_worker",
     "make_eval_env",
+    "make_train_env",
     "nominal_seed",
     "read_rows",
     "run_cell",
@@ -150,6 +154,24 @@ def make_eval_env(env_id: str) -> Any:
     return DummyVecEnv([lambda: Monitor(make_env(env_id))])
 
 
+def make_train_env(env_id: str, randomize: Mapping[str, Any] | None = None) -> Any:
+    """The training env of a training cell: the nominal task, or its domain-randomized version.
+
+    :param env_id: the (nominal) training environment ID
+    :param randomize: ``None`` (train on ``env_id``) or the cell's DR ranges, full parameter name ->
+        ``[lo, hi, distribution]`` (:func:`sb3_uduc.evaluation.dr.resolve_dr_ranges`): a
+        :class:`~sb3_uduc.envs.randomized.RandomizedEnv` that draws new physics at every reset
+    :return: the env wrapped in a ``Monitor`` (close it when done)
+    """
+    from stable_baselines3.common.monitor import Monitor
+
+    from sb3_uduc.envs import make_env
+
+    if randomize:
+        return Monitor(make_env(env_id, randomize={k: tuple(v) for k, v in randomize.items()}))
+    return Monitor(make_env(env_id))
+
+
 def evaluate_episodes(model: Any, vec_env: Any, n_episodes: int, seed: int) -> tuple[list[float], list[int]]:
     """Play deterministic episodes: the env is re-seeded first, so the same seed replays the same starts.
 
@@ -248,22 +270,20 @@ def atomic_write_bytes(path: Path, data: bytes) -> None:
 
 
 def run_train_cell(payload: Mapping[str, Any]) -> dict[str, Any]:
-    """Train one model on the nominal task and save it.
+    """Train one model on the nominal task (or its domain-randomized version) and save it.
 
     :param payload: ``algo``, ``seed``, ``env_id`` (nominal), ``class_path``, ``kwargs`` (constructor keyword
         arguments incl. ``policy``), ``timesteps``, ``model_path`` (absolute) and ``return_bytes`` (return the
         zip in the row's ``model_bytes`` instead of writing ``model_path``: for Ray workers without the
         results folder); optional ``nominal_episodes`` and ``nominal_seed`` (nominal return after training;
         0 episodes = none), ``train_eval_freq``, ``train_eval_episodes`` and ``train_eval_seed`` (training
-        curve; freq 0 = none)
+        curve; freq 0 = none); optional ``randomize`` (DR ranges: train on the randomized ``env_id``, see
+        :func:`make_train_env`; the nominal return and the curve stay on the nominal ``env_id``)
     :return: the result row (JSON-serializable except ``model_bytes``); with ``nominal_rewards`` /
-        ``nominal_lengths`` / ``nominal_seed`` and ``train_curve`` where asked for, and ``eval_s`` (seconds of
-        ``wall_s`` spent in those evaluations)
+        ``nominal_lengths`` / ``nominal_seed`` and ``train_curve`` where asked for, ``randomize`` for a DR
+        cell, and ``eval_s`` (seconds of ``wall_s`` spent in those evaluations)
     """
     init_worker()
-    from stable_baselines3.common.monitor import Monitor
-
-    from sb3_uduc.envs import make_env
     from sb3_uduc.evaluation.algorithms import get_algorithm
 
     start = time.perf_counter()
@@ -273,7 +293,8 @@ def run_train_cell(payload: Mapping[str, Any]) -> dict[str, Any]:
     if spec.model_based:
         kwargs["zoo_variant"] = None  # the payload holds the complete, already resolved settings
     env_id = str(payload["env_id"])
-    env = Monitor(make_env(env_id))
+    randomize = payload.get("randomize") or None
+    env = make_train_env(env_id, randomize)
     model = spec.load_class()(policy, env, seed=int(payload["seed"]), verbose=0, device="cpu", **kwargs)
     curve = None
     if int(payload.get("train_eval_freq", 0)) > 0:
@@ -318,6 +339,7 @@ def run_train_cell(payload: Mapping[str, Any]) -> dict[str, Any]:
         "train_episodes": len(ep_rewards),
         "last_train_reward": ep_rewards[-1] if ep_rewards else None,
         "model_sha256": hashlib.sha256(buffer).hexdigest(),
+        **({"randomize": randomize} if randomize else {}),
         **nominal,
         "wall_s": round(time.perf_counter() - start, 3),
         "eval_s": round(eval_s, 3),

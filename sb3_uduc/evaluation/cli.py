@@ -5,6 +5,9 @@ Examples::
     python -m sb3_uduc eval                                   # the default sweep (make eval), about 50 min
     python -m sb3_uduc eval --quick                           # a smoke test in seconds (--config tiny)
     python -m sb3_uduc eval --config study --out results/eval/study   # the walker_stand study, about 5 h
+    python -m sb3_uduc eval --config dr --out results/eval/dr         # + domain randomization, about 5 h
+    python -m sb3_uduc eval --config dr --dr-ranges wide --out results/eval/dr-wide
+    python -m sb3_uduc eval --quick --algos sac sac-dr --dr-ranges length=0.5:2.0
     python -m sb3_uduc eval --report-only --out results/eval/study    # tables and figures from cells.jsonl
     python -m sb3_uduc eval --task walker_walk --algos nll l2 fdiv uduc --seeds 5 --episodes 100 --config paper
     python -m sb3_uduc eval --model my_sac.zip --env UDUC/WalkerStand-v0 --episodes 10
@@ -45,7 +48,10 @@ def _default_help() -> str:
         "a smoke test in seconds whose numbers mean nothing. Explicit options override the preset. "
         "Re-running with the same --out resumes; --report-only --out FOLDER recomputes every table and figure "
         "from FOLDER/cells.jsonl. The headline is the Robust-AUC of the median curve; sac-utd (SAC at the "
-        "entry's update rate) is available via --algos."
+        "entry's update rate) is available via --algos. --config dr adds domain randomization: sac sac-dr nll "
+        "nll-dr uduc uduc-dr (the *-dr learners train on the task with new physics at every episode, drawn from "
+        "--dr-ranges, default narrow), 3 seeds, the study's grid; "
+        f"{PRESET_ESTIMATES['dr']}."
     )
 
 
@@ -67,7 +73,7 @@ def build_parser() -> argparse.ArgumentParser:
     what.add_argument(
         "--config",
         default="default",
-        help="preset (default, study, paper, tiny) or a .yml of SweepConfig fields; default: the default preset",
+        help="preset (default, study, dr, paper, tiny) or a .yml of SweepConfig fields; default: the default preset",
     )
     what.add_argument(
         "--quick", action="store_true", help="smoke test: --config tiny (seconds; its numbers mean nothing)"
@@ -77,7 +83,22 @@ def build_parser() -> argparse.ArgumentParser:
         default=None,
         help="task alias, name or base ID (walker_stand, walker_walk, humanoid_walk, cartpole_balance)",
     )
-    what.add_argument("--algos", nargs="+", default=None, help="algorithms: nll l2 fdiv uduc sac sac-utd")
+    what.add_argument(
+        "--algos",
+        nargs="+",
+        default=None,
+        help="algorithms: nll l2 fdiv uduc sac sac-utd, and with domain randomization nll-dr uduc-dr sac-dr",
+    )
+    what.add_argument(
+        "--dr-ranges",
+        nargs="+",
+        default=None,
+        metavar="RANGE",
+        help="training ranges of the *-dr algorithms. RANGE: narrow (a third of each test range around the "
+        "nominal value), wide (Table 1's whole test range) or PARAM=LO:HI[:log] items, e.g. thigh=0.15:0.4 "
+        "damping=0.1:3.4:log (unlisted parameters stay nominal); default: the preset's, else narrow (numbers: "
+        "--list)",
+    )
     what.add_argument(
         "--seeds",
         type=int,
@@ -186,6 +207,7 @@ def _list(console: Any) -> None:
 
     from sb3_uduc.envs import TASKS
     from sb3_uduc.evaluation.algorithms import ALGORITHMS
+    from sb3_uduc.evaluation.dr import DR_RANGE_NAMES, NAMED_DR_RANGES, describe_dr_ranges, resolve_dr_ranges
     from sb3_uduc.evaluation.sweep import PRESETS
 
     t = Table(title="tasks (--task) and perturbed parameters (--params; Table 1)")
@@ -205,6 +227,14 @@ def _list(console: Any) -> None:
     for algo in ALGORITHMS.values():
         a.add_row(algo.name, algo.label, algo.class_path, algo.description)
     console.print(a)
+    d = Table(title="domain-randomization ranges of the *-dr algorithms (--dr-ranges; U uniform, logU log)")
+    for col in ("task", "name", "ranges"):
+        d.add_column(col)
+    for spec in TASKS.values():
+        if spec.domain in NAMED_DR_RANGES:
+            for name in DR_RANGE_NAMES:
+                d.add_row(spec.alias, name, describe_dr_ranges(resolve_dr_ranges(spec, name)))
+    console.print(d)
     console.print(
         "presets (--config): " + "; ".join(f"{k}: {json.dumps(v, default=str)}" for k, v in PRESETS.items())
     )
@@ -290,6 +320,11 @@ def main(argv: Sequence[str] | None = None) -> int:
             console.print(f"--env {env_id} (from {found[1]})")
         if args.env is not None and args.model is None:
             raise ValueError("--env is for --model; to train on a task use --task")
+        dr_ranges = None
+        if args.dr_ranges is not None:
+            from sb3_uduc.evaluation.dr import parse_dr_items
+
+            dr_ranges = parse_dr_items(args.dr_ranges, where="--dr-ranges")
         hyperparams = None
         if args.hyperparams:
             hyperparams = validate_hyperparams(parse_hyperparams(args.hyperparams), where="--hyperparams")
@@ -315,6 +350,7 @@ def main(argv: Sequence[str] | None = None) -> int:
             train_eval_episodes=args.train_eval_episodes,
             nominal_threshold=args.nominal_threshold,
             alt_quantile=args.alt_quantile,
+            dr_ranges=dr_ranges,
         )
         plan = make_plan(cfg)
         out = Path(args.out) if args.out else _default_out(cfg, sweep_fingerprint(plan))
@@ -332,6 +368,14 @@ def main(argv: Sequence[str] | None = None) -> int:
     )
     if plan.train:
         console.print(hyperparams_rich_table(effective_hyperparams(plan), plan.labels, list(cfg.hyperparams)))
+    if plan.dr_ranges is not None:
+        from sb3_uduc.evaluation.dr import describe_dr_ranges
+
+        console.print(
+            f"domain randomization ({' '.join(cfg.randomized_algos)}): trained on {plan.nominal_env_id} with "
+            f"new physics at every episode: {describe_dr_ranges(plan.dr_ranges)}; nominal returns, training "
+            "curves and tests on the fixed envs"
+        )
     start = time.perf_counter()
     try:
         result = run_sweep(

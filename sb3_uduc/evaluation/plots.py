@@ -6,6 +6,8 @@ nominal (training) value; the Robust-AUC in brackets after each legend label. An
 training seeds did not learn the nominal task (nominal median return below the sweep's ``nominal_threshold``)
 is drawn dotted and pale (every seed) or dashed (some seeds), and its legend label says so.
 
+With domain-randomization learners in the sweep, the DR training range of each parameter is shaded grey.
+
 Training curves (:func:`plot_training_curves`): evaluation return on the nominal task vs env steps, median and
 25-75% band over seeds of each seed's mean return, with the threshold as a dotted horizontal line.
 """
@@ -73,6 +75,7 @@ def plot_testing_curves(
     param_order: Sequence[str] | None = None,
     algo_order: Sequence[str] | None = None,
     threshold: float | None = None,
+    train_ranges: Mapping[str, Sequence[Any]] | None = None,
 ) -> Path:
     """Draw the testing curves and save them as a PNG (no timestamp metadata: reruns give the same file).
 
@@ -87,6 +90,8 @@ def plot_testing_curves(
     :param param_order: panel order (default: order of appearance)
     :param algo_order: line order (default: order of appearance)
     :param threshold: the sweep's ``nominal_threshold`` (for the legend notes; ``None``: no marks)
+    :param train_ranges: parameter -> ``(lo, hi, ...)``: the domain-randomization training range, shaded grey
+        (``None``: no DR learners)
     :return: the written path
     """
     plt = _pyplot()
@@ -133,6 +138,9 @@ def plot_testing_curves(
             )
         if param in nominal:
             ax.axvline(nominal[param], color="black", linestyle="--", linewidth=1.0)
+        if train_ranges and param in train_ranges:
+            lo, hi = (float(v) for v in train_ranges[param][:2])
+            ax.axvspan(lo, hi, color="grey", alpha=0.12, linewidth=0, label="DR training range")
         ax.set_xlabel(param.replace("_", " "))
         if i % ncols == 0:
             ax.set_ylabel("episode reward")

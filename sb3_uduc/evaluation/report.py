@@ -15,14 +15,17 @@ Files written into the results folder:
   ``robust_auc_alt`` (the Robust-AUC of that quantile curve of the pooled episodes);
 * ``robust_auc_seeds.csv`` -- the per-seed Robust-AUC;
 * ``paired.csv`` -- per ``(algo, param)``: the paired per-seed difference to MBPO (``algo - nll``), its mean
-  and a seeded percentile-bootstrap interval over seeds;
+  and a seeded percentile-bootstrap interval over seeds; with domain-randomization learners also the pairs of
+  :data:`EXTRA_PAIRS` that the sweep has (``uduc-dr - nll-dr``, ``uduc - sac-dr``, ...; column
+  ``baseline``);
 * ``nominal.csv`` -- per training cell: nominal return (``nominal_episodes`` deterministic episodes on the
   training env after training) and whether it is below the threshold;
 * ``training_curves.csv`` / ``training_curves.png`` -- when the training cells recorded curves
   (``train_eval_freq > 0``): return vs env steps, median and IQR over seeds (the paper's Fig. 4);
 * ``curves.png`` -- testing curves (the paper's Fig. 5: median and 25-75% band, dashed nominal line,
   Robust-AUC in the legend, algorithms that did not learn the nominal task drawn dotted / dashed);
-* ``robust_auc.md`` -- the Robust-AUC and paired-difference tables in Markdown, with their footnotes.
+* ``robust_auc.md`` -- the Robust-AUC and paired-difference tables in Markdown, with their footnotes (and
+  the DR training ranges when the sweep has DR learners; ``curves.png`` shades them).
 """
 
 from __future__ import annotations
@@ -56,6 +59,7 @@ from sb3_uduc.evaluation.aggregate import (
 
 __all__ = [
     "BASELINE",
+    "EXTRA_PAIRS",
     "NOMINAL_THRESHOLDS",
     "Report",
     "ReportContext",
@@ -81,6 +85,17 @@ NOMINAL_THRESHOLDS: dict[str, float] = {"WalkerStand": 600.0}
 
 #: The algorithm the paired differences subtract (MBPO).
 BASELINE = "nll"
+
+#: Further paired differences ``(algo, baseline)``, reported when the sweep has both: the questions of the
+#: domain-randomization comparison. Does UDUC+DR beat DR (``uduc-dr - nll-dr``: the same learner and
+#: training distribution, only the model loss differs; ``uduc-dr - sac-dr``)? Does UDUC trained on one
+#: environment match DR (``uduc - nll-dr``, ``uduc - sac-dr``)? (``* - nll`` are in the main table.)
+EXTRA_PAIRS: tuple[tuple[str, str], ...] = (
+    ("uduc-dr", "nll-dr"),
+    ("uduc-dr", "sac-dr"),
+    ("uduc", "nll-dr"),
+    ("uduc", "sac-dr"),
+)
 
 _OFF = ("none", "off", "null")
 
@@ -187,6 +202,8 @@ class ReportContext:
     :param n_resamples: bootstrap resamples of the paired differences
     :param bootstrap_seed: bootstrap seed
     :param baseline: the algorithm the paired differences subtract
+    :param pairs: further ``(algo, baseline)`` differences, computed when both are in the rows
+    :param dr_ranges: the DR training ranges of the ``*-dr`` algorithms (``None``: no such algorithm)
     """
 
     task: TaskSpec
@@ -200,6 +217,8 @@ class ReportContext:
     n_resamples: int = 10_000
     bootstrap_seed: int = 0
     baseline: str = BASELINE
+    pairs: tuple[tuple[str, str], ...] = EXTRA_PAIRS
+    dr_ranges: dict[str, list[Any]] | None = None
 
     @property
     def headers(self) -> dict[str, str]:
@@ -225,6 +244,7 @@ def context_from_plan(plan: Any) -> ReportContext:
         alt_quantile=resolve_alt_quantile(cfg.alt_quantile),
         n_resamples=int(cfg.bootstrap_resamples),
         bootstrap_seed=int(cfg.bootstrap_seed),
+        dr_ranges=plan.dr_ranges,
     )
 
 
@@ -277,6 +297,8 @@ def context_from_rows(
     labels = {a: ALGORITHMS[a].label if a in ALGORITHMS else a for a in algos}
     if USER_MODEL in labels and settings.get("model_path"):
         labels[USER_MODEL] = Path(str(settings["model_path"])).stem
+    dr_rows = [r["randomize"] for r in rows if r["kind"] == "train" and r.get("randomize")]
+    dr_ranges = {p: list(dr_rows[0][p]) for p in task.params if p in dr_rows[0]} if dr_rows else None
     if threshold == "auto":
         threshold = settings.get("nominal_threshold", "auto")
     if alt_quantile == "auto":
@@ -292,6 +314,7 @@ def context_from_rows(
         alt_quantile=resolve_alt_quantile(alt_quantile),
         n_resamples=int(settings.get("bootstrap_resamples", 10_000)),
         bootstrap_seed=int(settings.get("bootstrap_seed", 0)),
+        dr_ranges=dr_ranges,
     )
 
 
@@ -303,7 +326,8 @@ class Report:
     :param summary: per ``(algo, param, value)``
     :param auc: per ``(algo, param)``
     :param seed_auc: per ``(algo, param, seed)``
-    :param paired: per ``(algo, param)``, against :attr:`ReportContext.baseline`
+    :param paired: per ``(algo, param)``, against :attr:`ReportContext.baseline`, then per ``(algo, baseline,
+        param)`` of :attr:`ReportContext.pairs`
     :param nominal: per training cell
     :param nominal_algo: per algorithm
     :param curves: training curves per ``(algo, env steps)``
@@ -334,14 +358,20 @@ def compute_report(rows: Iterable[Mapping[str, Any]], context: ReportContext) ->
     by_algo = nominal_by_algo(nominal)
     max_reward = c.task.max_episode_reward
     seed_auc = seed_auc_table(evals, max_reward, c.grid, c.algos, c.params)
+    paired = paired_differences(
+        seed_auc, c.baseline, c.n_resamples, c.bootstrap_seed, algo_order=c.algos, param_order=c.params
+    )
+    for algo, baseline in c.pairs:
+        if baseline != c.baseline:  # (x, nll) is in the main table already
+            paired += paired_differences(
+                seed_auc, baseline, c.n_resamples, c.bootstrap_seed, param_order=c.params, algos=[algo]
+            )
     return Report(
         context=c,
         summary=summarize(evals, c.algos, c.params),
         auc=robust_auc_table(evals, max_reward, c.grid, c.algos, c.params, c.alt_quantile, by_algo),
         seed_auc=seed_auc,
-        paired=paired_differences(
-            seed_auc, c.baseline, c.n_resamples, c.bootstrap_seed, algo_order=c.algos, param_order=c.params
-        ),
+        paired=paired,
         nominal=nominal,
         nominal_algo=by_algo,
         curves=training_curve_table(trains, c.algos),
@@ -387,6 +417,7 @@ def write_report(report: Report, out: str | Path) -> list[Path]:
                 param_order=c.params,
                 algo_order=c.algos,
                 threshold=c.threshold,
+                train_ranges=c.dr_ranges,
             )
         )
     if report.curves:
@@ -477,6 +508,17 @@ def _footnotes(report: Report) -> list[str]:
             f"† k/N: k of the N training seeds have a nominal median return below {c.threshold:g}: they did "
             "not learn the nominal task, and their robustness numbers measure nothing."
         )
+    if c.dr_ranges:
+        from sb3_uduc.evaluation.algorithms import ALGORITHMS
+        from sb3_uduc.evaluation.dr import describe_dr_ranges
+
+        dr = [c.labels.get(a, a) for a in c.algos if a in ALGORITHMS and ALGORITHMS[a].randomized]
+        notes.append(
+            f"+DR ({', '.join(dr) or 'the DR learners'}): trained with domain randomization, new physics "
+            f"drawn at every episode: {describe_dr_ranges(c.dr_ranges)} (U uniform, logU log-uniform; "
+            "shaded in curves.png); their nominal return and every test are on the fixed envs, as for the "
+            "others."
+        )
     return notes
 
 
@@ -550,12 +592,13 @@ def _paired_text(r: Mapping[str, Any]) -> str:
     return f"{text} [{_signed(r['ci_lo'])}, {_signed(r['ci_hi'])}] (n={r['n_pairs']})"
 
 
-def _paired_caption(report: Report) -> str:
+def _paired_caption(report: Report, extra: bool = False) -> str:
     c = report.context
     n = max((r["n_pairs"] for r in report.paired), default=0)
     confidence = report.paired[0]["confidence"] if report.paired else 0.95
+    to = "(row: algorithm - baseline)" if extra else f"to {c.labels.get(c.baseline, c.baseline)}"
     text = (
-        f"mean over seeds of the paired per-seed Robust-AUC difference to {c.labels.get(c.baseline, c.baseline)} "
+        f"mean over seeds of the paired per-seed Robust-AUC difference {to} "
         f"(both models of a seed meet the same evaluation episodes), [{100 * confidence:g}% percentile "
         f"bootstrap interval over seeds: {c.n_resamples} resamples, seed {c.bootstrap_seed}]"
     )
@@ -570,26 +613,46 @@ def _paired_caption(report: Report) -> str:
     return text
 
 
-def paired_rich_table(report: Report) -> Any:
+def _paired_rows(report: Report, extra: bool) -> list[tuple[str, list[str]]]:
+    """``(row label, cells)`` of the differences to the baseline (``extra=False``, in algorithm order) or of
+    the :attr:`ReportContext.pairs` (``extra=True``, in their order)."""
+    c = report.context
+    by = {(r["algo"], r["baseline"], r["param"]): r for r in report.paired}
+    if extra:
+        pairs = [(a, b) for a, b in c.pairs if b != c.baseline]
+    else:
+        pairs = [(a, c.baseline) for a in c.algos]
+    out = []
+    for a, b in pairs:
+        if not any((a, b, p) in by for p in c.params):
+            continue
+        cells = [_paired_text(by[(a, b, p)]) if (a, b, p) in by else "-" for p in c.params]
+        out.append((f"{c.labels.get(a, a)} - {c.labels.get(b, b)}", cells))
+    return out
+
+
+#: Title of the table of :data:`EXTRA_PAIRS` differences.
+_EXTRA_TITLE = "paired Robust-AUC differences of the domain-randomization comparison"
+
+
+def paired_rich_table(report: Report, extra: bool = False) -> Any:
     """The paired differences to the baseline as a ``rich`` table (one row per algorithm).
 
     :param report: the report
+    :param extra: the table of the further pairs (:attr:`ReportContext.pairs`) instead
     :return: a :class:`rich.table.Table`
     """
     from rich.table import Table
 
     c = report.context
     base = c.labels.get(c.baseline, c.baseline)
-    table = Table(title=f"paired Robust-AUC difference to {base}", caption=_paired_caption(report))
-    table.add_column("algorithm", no_wrap=True)
+    title = _EXTRA_TITLE if extra else f"paired Robust-AUC difference to {base}"
+    table = Table(title=title, caption=_paired_caption(report, extra))
+    table.add_column("difference" if extra else "algorithm", no_wrap=True)
     for p in c.params:
         table.add_column(c.headers[p], justify="right")
-    by = {(r["algo"], r["param"]): r for r in report.paired}
-    for a in c.algos:
-        if not any((a, p) in by for p in c.params):
-            continue
-        cells = [_paired_text(by[(a, p)]) if (a, p) in by else "-" for p in c.params]
-        table.add_row(f"{c.labels.get(a, a)} - {base}", *cells)
+    for label, cells in _paired_rows(report, extra):
+        table.add_row(label, *cells)
     return table
 
 
@@ -629,21 +692,19 @@ def markdown_report(report: Report) -> str:
             + f" | {mean} |"
         )
     lines += [""] + [f"{note}" for note in _footnotes(report)] + [""]
-    if report.paired:
-        base = c.labels.get(c.baseline, c.baseline)
+    base = c.labels.get(c.baseline, c.baseline)
+    for extra, title in ((False, f"Paired Robust-AUC difference to {base}"), (True, _EXTRA_TITLE)):
+        rows = _paired_rows(report, extra)
+        if not rows:
+            continue
         lines += [
-            f"### Paired Robust-AUC difference to {base}",
+            f"### {title[0].upper()}{title[1:]}",
             "",
             "| difference | " + " | ".join(heads) + " |",
             "| --- |" + " ---: |" * len(heads),
         ]
-        pby = {(r["algo"], r["param"]): r for r in report.paired}
-        for a in c.algos:
-            if not any((a, p) in pby for p in c.params):
-                continue
-            cells = [_paired_text(pby[(a, p)]) if (a, p) in pby else "-" for p in c.params]
-            lines.append(f"| {c.labels.get(a, a)} - {base} | " + " | ".join(cells) + " |")
-        lines += ["", _paired_caption(report), ""]
+        lines += [f"| {label} | " + " | ".join(cells) + " |" for label, cells in rows]
+        lines += ["", _paired_caption(report, extra), ""]
     if c.alt_quantile is not None:
         q = f"{100 * c.alt_quantile:g}%"
         lines += [
@@ -679,8 +740,10 @@ def print_report(report: Report, console: Any) -> None:
     """
     c = report.context
     console.print(robust_auc_rich_table(report.auc, c.labels, c.params, c.headers, report=report))
-    if report.paired:
+    if _paired_rows(report, extra=False):
         console.print(paired_rich_table(report))
+    if _paired_rows(report, extra=True):
+        console.print(paired_rich_table(report, extra=True))
     if c.alt_quantile is not None:
         from rich.table import Table
 

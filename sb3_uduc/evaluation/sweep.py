@@ -17,10 +17,16 @@ alone (``--report-only`` recomputes them from ``cells.jsonl``). Run again on the
 cell that has a row, so an interrupted sweep resumes where it stopped and ends with the same files as an
 uninterrupted one (every cell has its own seeds; tables are sorted and formatted with fixed decimals).
 
+Domain randomization: the ``*-dr`` algorithms (``sac-dr``, ``nll-dr``, ``uduc-dr``) train on the task
+randomized over the sweep's ``dr_ranges`` (default ``"narrow"``, see :mod:`sb3_uduc.evaluation.dr`); the
+resolved ranges are part of the fingerprint and recorded in their training rows and payloads.
+
 Presets (:data:`PRESETS`) are the named configurations of ``--config``: ``default`` (``make eval``: MBPO,
 MBPO+UDUC and SAC on walker_stand, about 50 min on 2 cores, estimated), ``study`` (the CPU reproduction of the
-paper's Fig. 5 on walker_stand: 5 algorithms x 3 seeds, about 5 h on 2 cores, estimated), ``paper`` (the
-paper's protocol, for a GPU or a cluster) and ``tiny`` (a smoke test in seconds).
+paper's Fig. 5 on walker_stand: 5 algorithms x 3 seeds, about 5 h on 2 cores, estimated), ``dr`` (SAC, MBPO
+and MBPO+UDUC each without and with domain randomization on walker_stand, 3 seeds, the study's grid: about
+5 h on 2 cores, estimated), ``paper`` (the paper's protocol, for a GPU or a cluster) and ``tiny`` (a smoke
+test in seconds).
 """
 
 from __future__ import annotations
@@ -37,6 +43,7 @@ from typing import Any
 from sb3_uduc.envs import TaskSpec, format_env_id, get_task, parse_env_id
 from sb3_uduc.evaluation.aggregate import atomic_write_text
 from sb3_uduc.evaluation.algorithms import (
+    ALGORITHMS,
     check_model_env,
     check_overrides,
     get_algorithm,
@@ -52,6 +59,7 @@ from sb3_uduc.evaluation.cells import (
     nominal_seed,
     train_curve_seed,
 )
+from sb3_uduc.evaluation.dr import DEFAULT_DR_RANGE, DR_RANGE_NAMES, DRRangeError, resolve_dr_ranges
 from sb3_uduc.evaluation.report import (
     Report,
     compute_report,
@@ -136,6 +144,11 @@ class SweepConfig:
         the median curve stays the headline; ``None`` / ``"none"`` = not reported. A report setting
     :param bootstrap_resamples: resamples of the paired-difference bootstrap (a report setting)
     :param bootstrap_seed: seed of that bootstrap (a report setting)
+    :param dr_ranges: training ranges of the domain-randomization algorithms (``sac-dr``, ``nll-dr``,
+        ``uduc-dr``): ``"narrow"`` (default: a third of each test range around the nominal value), ``"wide"``
+        (Table 1's whole test range) or a mapping parameter -> ``(lo, hi)`` / ``(lo, hi, "log")``; see
+        :mod:`sb3_uduc.evaluation.dr` for the numbers. Only used (and only part of the fingerprint) when the
+        sweep has such an algorithm
     """
 
     task: str = "walker_stand"
@@ -160,6 +173,7 @@ class SweepConfig:
     alt_quantile: float | str | None = None
     bootstrap_resamples: int = 10_000
     bootstrap_seed: int = 0
+    dr_ranges: str | Mapping[str, Any] = DEFAULT_DR_RANGE
 
     def to_dict(self) -> dict[str, Any]:
         """JSON-serializable form.
@@ -168,7 +182,16 @@ class SweepConfig:
         """
         d = asdict(self)
         d["hyperparams"] = dict(self.hyperparams)
+        if isinstance(self.dr_ranges, Mapping):
+            d["dr_ranges"] = {k: list(v) for k, v in self.dr_ranges.items()}
         return json.loads(json.dumps(d))
+
+    @property
+    def randomized_algos(self) -> tuple[str, ...]:
+        """The algorithms of the sweep that train with domain randomization (none for a user model)."""
+        if self.model_path:
+            return ()
+        return tuple(a for a in self.algos if a in ALGORITHMS and ALGORITHMS[a].randomized)
 
 
 #: ``--config`` presets (times are estimates from the training runs' speed, see :data:`PRESET_ESTIMATES`):
@@ -179,6 +202,9 @@ class SweepConfig:
 #:   grid, nominal threshold 600, the 10%-quantile Robust-AUC as the alternative reading;
 #: * ``paper`` -- the paper's protocol (Table 1 grid of 20 values, 100 episodes, 5 seeds, Table 4
 #:   hyperparameters, 2e5 steps): for a GPU or a cluster;
+#: * ``dr`` -- domain randomization beside the single-environment learners: sac sac-dr nll nll-dr uduc
+#:   uduc-dr on walker_stand, 3 seeds, the study's entry, grid, episodes and report settings, the ``narrow``
+#:   DR range (``--dr-ranges wide`` for Table 1's whole test range);
 #: * ``tiny`` -- a seconds-long smoke test on the cart-pole (``--quick``).
 PRESETS: dict[str, dict[str, Any]] = {
     "default": {
@@ -225,6 +251,19 @@ PRESETS: dict[str, dict[str, Any]] = {
         "nominal_threshold": 600.0,
         "alt_quantile": 0.1,
     },
+    "dr": {
+        "task": "walker_stand",
+        "algos": ("sac", "sac-dr", "nll", "nll-dr", "uduc", "uduc-dr"),
+        "seeds": (0, 1, 2),
+        "episodes": 10,
+        "grid_points": 10,
+        "zoo_variant": "cpu",
+        "train_eval_freq": 2000,
+        "train_eval_episodes": 5,
+        "nominal_threshold": 600.0,
+        "alt_quantile": 0.1,
+        "dr_ranges": "narrow",
+    },
 }
 
 #: Estimated wall time of the walker presets on 2 cores with 2 workers (not measured end to end). From the
@@ -240,6 +279,12 @@ PRESET_ESTIMATES: dict[str, str] = {
         "about 5 h on 2 cores (estimate: 12 SACWithModel cells x 40 min + 3 SAC cells x 4 min = 8.2 h of "
         "training on one core, 6000 evaluation episodes ~1 h, 15 x 60 training-time episodes ~10 min: "
         "~9.4 core-hours on 2 workers; assumes l2/fdiv train as fast as nll)"
+    ),
+    "dr": (
+        "about 5 h on 2 cores (estimate: 12 SACWithModel cells x 40 min + 6 SAC cells x 4 min = 8.4 h of "
+        "training on one core -- the DR resets add ~20 x 2 ms per run --, 7200 evaluation episodes ~1.2 h, "
+        "18 x 60 training-time episodes ~11 min: ~9.8 core-hours on 2 workers; about half, ~2.5 h, when the "
+        "sac/nll/uduc cells of a finished study are copied into the folder first: they are reused)"
     ),
 }
 
@@ -348,7 +393,7 @@ def make_config(preset: str = "default", **overrides: Any) -> SweepConfig:
     if not cfg.model_path:
         check_overrides(explicit, algos)  # an explicit key is taken by one of this sweep's algorithms
         check_overrides(cfg.hyperparams)  # the preset's by some algorithm (no typos)
-    return replace(
+    cfg = replace(
         cfg,
         task=task.name,
         params=params,
@@ -357,6 +402,27 @@ def make_config(preset: str = "default", **overrides: Any) -> SweepConfig:
         nominal_threshold=threshold,
         alt_quantile=alt_quantile,
     )
+    return replace(cfg, dr_ranges=_check_dr_ranges(cfg, task))
+
+
+def _check_dr_ranges(cfg: SweepConfig, task: TaskSpec) -> str | dict[str, list[Any]]:
+    """The ``dr_ranges`` setting, checked before anything runs: a known name (resolved against the task when
+    the sweep has DR algorithms) or a mapping (always checked against the task, returned canonical)."""
+    value = cfg.dr_ranges
+    if isinstance(value, str) and value not in DR_RANGE_NAMES:
+        raise DRRangeError(
+            f"dr_ranges: unknown DR range name {value!r}; valid names: {', '.join(DR_RANGE_NAMES)} (or a "
+            "mapping parameter -> (lo, hi[, 'log']))"
+        )
+    if isinstance(value, str) and not cfg.randomized_algos:
+        return value  # not used: a task without named ranges (humanoid) may keep the default name
+    resolved = resolve_dr_ranges(task, value, fixed=_training_fixed(cfg))
+    return value if isinstance(value, str) else resolved
+
+
+def _training_fixed(cfg: SweepConfig) -> dict[str, float]:
+    """Parameters the sweep's training env ID fixes (only a user model's ``env_id`` can fix any)."""
+    return dict(parse_env_id(cfg.env_id)[1]) if cfg.env_id else {}
 
 
 def _training_task(cfg: SweepConfig) -> TaskSpec:
@@ -381,6 +447,8 @@ class SweepPlan:
     :param train: training payloads by cell key (empty for a user model)
     :param evals: evaluation payloads by cell key
     :param labels: algorithm -> legend label
+    :param dr_ranges: the resolved DR training ranges (full parameter name -> ``[lo, hi, distribution]``) when
+        the sweep has domain-randomization algorithms, else ``None``
     """
 
     config: SweepConfig
@@ -392,6 +460,7 @@ class SweepPlan:
     train: dict[str, dict[str, Any]]
     evals: dict[str, dict[str, Any]]
     labels: dict[str, str]
+    dr_ranges: dict[str, list[Any]] | None = None
 
     @property
     def params(self) -> list[str]:
@@ -421,6 +490,9 @@ def make_plan(config: SweepConfig) -> SweepPlan:
     train: dict[str, dict[str, Any]] = {}
     evals: dict[str, dict[str, Any]] = {}
     labels: dict[str, str] = {}
+    dr_ranges = (
+        resolve_dr_ranges(task, config.dr_ranges, fixed=base_params) if config.randomized_algos else None
+    )
     if config.model_path:
         algos = [USER_MODEL]
         labels[USER_MODEL] = Path(config.model_path).stem
@@ -451,6 +523,8 @@ def make_plan(config: SweepConfig) -> SweepPlan:
                     "train_eval_episodes": config.train_eval_episodes,
                     "train_eval_seed": train_curve_seed(config.eval_seed, seed),
                 }
+                if spec.randomized:
+                    payload["randomize"] = dr_ranges
                 train[cell_key(payload)] = payload
                 sources[(algo, seed)] = (spec.class_path, rel)
     param_index = {name: i for i, name in enumerate(task.params)}
@@ -471,7 +545,7 @@ def make_plan(config: SweepConfig) -> SweepPlan:
                     "eval_seed": eval_seed(config.eval_seed, seed, param_index[name], j),
                 }
                 evals[cell_key(payload)] = payload
-    return SweepPlan(config, task, nominal_env_id, nominal, grid, algos, train, evals, labels)
+    return SweepPlan(config, task, nominal_env_id, nominal, grid, algos, train, evals, labels, dr_ranges)
 
 
 def effective_hyperparams(plan: SweepPlan) -> dict[str, dict[str, Any]]:
@@ -527,7 +601,10 @@ def sweep_fingerprint(plan: SweepPlan) -> dict[str, Any]:
     """Settings that change the content of cells (algorithms, seeds and parameters may be added later; the
     report settings -- ``nominal_threshold``, ``alt_quantile``, bootstrap -- may change between runs).
 
-    A results folder records it in ``sweep.json``; resuming with a different fingerprint is refused.
+    A results folder records it in ``sweep.json``; resuming with a different fingerprint is refused. The
+    resolved DR ranges (``dr_ranges``) are part of it only when the sweep has domain-randomization
+    algorithms (a sweep without them has the same fingerprint as before they existed); see
+    :func:`_check_folder` for how a folder without DR cells accepts them.
 
     :param plan: the sweep plan
     :return: JSON-serializable settings
@@ -547,16 +624,30 @@ def sweep_fingerprint(plan: SweepPlan) -> dict[str, Any]:
         "train_eval_freq": cfg.train_eval_freq,
         "train_eval_episodes": cfg.train_eval_episodes,
     }
+    if plan.dr_ranges is not None:
+        fp["dr_ranges"] = plan.dr_ranges
     if cfg.model_path:
         fp["model_sha256"] = _sha256_file(Path(cfg.model_path))
     return json.loads(json.dumps(fp))
 
 
 def _check_folder(out: Path, plan: SweepPlan, store: CellStore) -> None:
+    """Refuse a folder whose cells were computed with other settings; then record this sweep's in ``sweep.json``.
+
+    The DR ranges only shape the training cells of the DR algorithms: a folder with no such cell accepts any
+    ranges (e.g. a folder holding a study's nominal cells, which a ``dr`` sweep then reuses), and a sweep
+    without DR algorithms keeps the folder's recorded ranges.
+    """
     meta_path = out / "sweep.json"
     fp = sweep_fingerprint(plan)
     if meta_path.exists():
         old = json.loads(meta_path.read_text()).get("fingerprint", {})
+        if "dr_ranges" in old and "dr_ranges" not in fp:
+            fp["dr_ranges"] = old["dr_ranges"]  # no DR cell runs now: keep the folder's ranges on record
+        elif old.get("dr_ranges") != fp.get("dr_ranges") and not any(
+            row.get("randomize") for row in store.of_kind("train")
+        ):
+            old = {**old, "dr_ranges": fp.get("dr_ranges")}  # no DR cell computed yet: nothing to mismatch
         diff = sorted(k for k in set(old) | set(fp) if old.get(k) != fp.get(k))
         if diff:
             details = "; ".join(f"{k}: folder has {old.get(k)!r}, now {fp.get(k)!r}" for k in diff)
@@ -573,6 +664,11 @@ def _check_folder(out: Path, plan: SweepPlan, store: CellStore) -> None:
                 f"{out}: training cell {key} was trained with other hyperparameters "
                 f"(timesteps {row['timesteps']} vs {payload['timesteps']}; kwargs {row['kwargs']} vs "
                 f"{payload['kwargs']}); the zoo config changed? Use a new --out folder"
+            )
+        if row.get("randomize") != payload.get("randomize"):
+            raise SweepMismatchError(
+                f"{out}: training cell {key} was trained with other DR ranges (folder: "
+                f"{row.get('randomize')}, now: {payload.get('randomize')}); use a new --out folder"
             )
         if not (out / row["model"]).is_file():
             raise SweepMismatchError(

@@ -112,6 +112,14 @@ UDUC/HumanoidWalk-v0@cpu:
   rollouts_per_step: 100            # 5 epochs x 5 steps x 100 x 1000 = 2.5e6 synthetic transitions max
   reg_coef: {nll: 0.0, l2: 0.01, fdiv: 0.0001, uduc: 0.001}
 
+# Domain randomization (DR): the sweep's sac-dr / nll-dr / uduc-dr and `train --randomize` use the entries of
+# this file unchanged (the same entry as sac / nll / uduc: DR needs no new hyperparameter). The training ranges
+# are deliberately NOT a key of these entries: rl_zoo3 and SACWithModel("UDUC/...", zoo_variant=...) read an
+# entry as constructor arguments and build the env from its ID, so such a key would either be refused or be
+# silently ignored (training on the nominal env). Choose them with `train --randomize narrow|wide|P=LO:HI[:log]`,
+# the sweep's `dr_ranges` (`eval --dr-ranges`, or `dr_ranges:` in a sweep config .yml) or, from Python,
+# `make_env(env_id, randomize=...)`; the named ranges are in sb3_uduc/evaluation/dr.py.
+
 # Cart-pole (the paper drives it with CEM-MPC, not SAC): a small CPU entry, 100-step episodes.
 UDUC/CartpoleBalance-v0@cpu:
   <<: *walker_cpu
