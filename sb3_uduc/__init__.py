@@ -1,8 +1,9 @@
-"""sb3-uduc: robust model-based RL for Stable-Baselines3 (the UDUC loss, MBPO-style SAC, perturbed RWRL tasks).
+"""sb3-uduc: robust model-based RL for Stable-Baselines3 (the UDUC loss, MBPO for SAC/TD3/TQC/CrossQ, perturbed RWRL tasks).
 
 Importing the package registers the ``UDUC/...`` gymnasium task IDs (gymnasium 1.x has no entry-point
 plugins, so registration happens on import). Heavier parts (torch models, SACWithModel, evaluation) are
-imported lazily on first attribute access so that ``import sb3_uduc`` stays cheap.
+imported lazily on first attribute access so that ``import sb3_uduc`` stays cheap; ``TQCWithModel`` and
+``CrossQWithModel`` need the optional ``[contrib]`` extra (sb3-contrib), imported only when they are used.
 """
 
 from __future__ import annotations
@@ -21,7 +22,11 @@ _LAZY: dict[str, str] = {
     "EnsembleTrainer": "sb3_uduc.dynamics",
     "ModelEnv": "sb3_uduc.model_env",
     "ModelRolloutCallback": "sb3_uduc.callbacks",
-    "SACWithModel": "sb3_uduc.sac_with_model",
+    "SACWithModel": "sb3_uduc.learners.sac",
+    "TD3WithModel": "sb3_uduc.learners.td3",
+    "TQCWithModel": "sb3_uduc.learners.tqc",
+    "CrossQWithModel": "sb3_uduc.learners.crossq",
+    "ModelBasedMixin": "sb3_uduc.model_based",
     "FastSAC": "sb3_uduc.fast_sac",
     "robust_auc": "sb3_uduc.evaluation.robust_auc",
     "tune_malloc": "sb3_uduc.allocator",

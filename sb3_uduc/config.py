@@ -1,8 +1,11 @@
-"""Zoo configs: SACWithModel hyperparameters in rl_zoo3's YAML format (``zoo_configs/sac_with_model.yml``).
+"""Zoo configs: hyperparameters of the model-based learners in rl_zoo3's YAML format, one file per learner.
 
-The bundled file ships inside the package (``sb3_uduc/zoo_configs/sac_with_model.yml``, listed in
-``package_data``); the repository's top-level ``zoo_configs/sac_with_model.yml`` is a symlink to it, so the
-CLI example ``--conf zoo_configs/sac_with_model.yml`` works from a checkout and rl_zoo3 reads the same file.
+``zoo_configs/sac_with_model.yml`` (:class:`~sb3_uduc.SACWithModel`, the default), ``td3_with_model.yml``,
+``tqc_with_model.yml`` and ``crossq_with_model.yml``: the file of a learner is ``<algo>.yml`` where ``algo`` is
+its model-based name (the ``algo`` argument of the functions below, :func:`default_conf`). The bundled files
+ship inside the package (``sb3_uduc/zoo_configs/``, listed in ``package_data``); the repository's top-level
+``zoo_configs/*.yml`` are symlinks to them, so the CLI example ``--conf zoo_configs/sac_with_model.yml`` works
+from a checkout and rl_zoo3 reads the same files.
 
 Entries are keyed by env ID; a variant is a suffix ``@<variant>`` on the key (``UDUC/WalkerStand-v0@cpu``).
 No suffix is the paper's settings (variant ``"paper"``). Perturbed suite IDs use their nominal task's entry.
@@ -32,6 +35,7 @@ __all__ = [
     "ZooEntryNotFoundError",
     "ZooHyperparameterError",
     "config_key",
+    "default_conf",
     "describe_unknown",
     "list_zoo_entries",
     "load_zoo_config",
@@ -41,8 +45,14 @@ __all__ = [
     "valid_config_keys",
 ]
 
-#: The bundled config file (inside the package, so it is found after a regular install too).
-DEFAULT_CONF: Path = Path(__file__).resolve().parent / "zoo_configs" / "sac_with_model.yml"
+#: Folder of the bundled config files (inside the package, so they are found after a regular install too).
+ZOO_CONFIG_DIR: Path = Path(__file__).resolve().parent / "zoo_configs"
+
+#: The model-based learner whose file the functions below read by default.
+DEFAULT_ALGO = "sac_with_model"
+
+#: The bundled config file of SACWithModel.
+DEFAULT_CONF: Path = ZOO_CONFIG_DIR / f"{DEFAULT_ALGO}.yml"
 
 #: Separator between env ID and variant in a top-level key (``UDUC/WalkerStand-v0@cpu``).
 VARIANT_SEP = "@"
@@ -65,25 +75,42 @@ class ZooEntryNotFoundError(KeyError):
         return str(self.args[0]) if self.args else ""
 
 
-def valid_config_keys() -> list[str]:
-    """Keys an entry may have: ``n_timesteps``, ``policy`` and every SACWithModel keyword argument.
+def default_conf(algo: str = DEFAULT_ALGO) -> Path:
+    """The bundled config file of a model-based learner.
 
-    :return: sorted key names
+    :param algo: ``sac_with_model``, ``td3_with_model``, ``tqc_with_model`` or ``crossq_with_model``
+    :return: ``sb3_uduc/zoo_configs/<algo>.yml``
+    :raises ValueError: for another name (the message lists the valid ones)
     """
-    from sb3_uduc.sac_with_model import SACWithModel
+    from sb3_uduc.learners import learner_of_zoo_name
 
-    return sorted({*ZOO_META_KEYS, *SACWithModel.valid_kwargs()})
+    learner_of_zoo_name(algo)  # validates
+    return ZOO_CONFIG_DIR / f"{algo}.yml"
 
 
-def read_zoo_file(conf: str | Path | None = None) -> dict[str, dict[str, Any]]:
+def valid_config_keys(algo: str = DEFAULT_ALGO) -> list[str]:
+    """Keys an entry may have: ``n_timesteps``, ``policy`` and every keyword argument of the learner.
+
+    :param algo: the model-based learner (``sac_with_model``, ``td3_with_model``, ...)
+    :return: sorted key names
+    :raises ImportError: for ``tqc_with_model`` / ``crossq_with_model`` without sb3-contrib
+    """
+    from sb3_uduc.learners import learner_of_zoo_name
+
+    cls = learner_of_zoo_name(algo).model_based_class()
+    return sorted({*ZOO_META_KEYS, *cls.valid_kwargs()})
+
+
+def read_zoo_file(conf: str | Path | None = None, algo: str = DEFAULT_ALGO) -> dict[str, dict[str, Any]]:
     """Read a whole zoo config file (YAML, ``yaml.safe_load`` like rl_zoo3).
 
-    :param conf: path of the YAML file (default: the bundled :data:`DEFAULT_CONF`)
+    :param conf: path of the YAML file (default: the learner's bundled one, :func:`default_conf`)
+    :param algo: the model-based learner whose bundled file is the default
     :return: ``{top-level key: raw entry}``
     :raises FileNotFoundError: when the file does not exist
     :raises ZooConfigError: for invalid YAML or a file that is not a mapping of mappings
     """
-    path = Path(DEFAULT_CONF if conf is None else conf)
+    path = Path(default_conf(algo) if conf is None else conf)
     if not path.is_file():
         raise FileNotFoundError(f"zoo config file not found: {path}")
     try:
@@ -102,13 +129,14 @@ def read_zoo_file(conf: str | Path | None = None) -> dict[str, dict[str, Any]]:
     return data
 
 
-def list_zoo_entries(conf: str | Path | None = None) -> list[str]:
+def list_zoo_entries(conf: str | Path | None = None, algo: str = DEFAULT_ALGO) -> list[str]:
     """Top-level keys of a zoo config file.
 
-    :param conf: path of the YAML file (default: the bundled one)
+    :param conf: path of the YAML file (default: the learner's bundled one)
+    :param algo: the model-based learner whose bundled file is the default
     :return: keys in file order (``"UDUC/WalkerStand-v0"``, ``"UDUC/WalkerStand-v0@cpu"``, ...)
     """
-    return list(read_zoo_file(conf))
+    return list(read_zoo_file(conf, algo))
 
 
 def _nominal_id(env_id: str) -> str:
@@ -145,21 +173,24 @@ def _variants_of(keys: list[str], base: str) -> list[str]:
     return out
 
 
-def raw_zoo_entry(env_id: str, conf: str | Path | None = None, variant: str | None = None) -> dict[str, Any]:
+def raw_zoo_entry(
+    env_id: str, conf: str | Path | None = None, variant: str | None = None, algo: str = DEFAULT_ALGO
+) -> dict[str, Any]:
     """One entry as written in the file (merge keys resolved, nothing else converted): what rl_zoo3 reads.
 
     :param env_id: env ID (perturbed suite IDs use their nominal task's entry)
-    :param conf: path of the YAML file (default: the bundled one)
+    :param conf: path of the YAML file (default: the learner's bundled one)
     :param variant: ``None``/``"paper"`` or a suffix such as ``"cpu"``
+    :param algo: the model-based learner whose bundled file is the default
     :return: a deep copy of the entry
     :raises ZooEntryNotFoundError: when the file has no such entry (lists what it has)
     """
-    data = read_zoo_file(conf)
+    data = read_zoo_file(conf, algo)
     key = config_key(env_id, variant)
     if key not in data:
         base = _nominal_id(env_id)
         variants = _variants_of(list(data), base)
-        where = conf if conf is not None else DEFAULT_CONF
+        where = conf if conf is not None else default_conf(algo)
         if variants:
             msg = f"no zoo config variant {variant or PAPER_VARIANT!r} for {base!r} in {where}; valid variants: {', '.join(variants)}"
         else:
@@ -220,9 +251,9 @@ class ZooHyperparameterError(ZooConfigError, HyperparameterError):
     and the entry)."""
 
 
-def _convert(entry: dict[str, Any], where: str) -> dict[str, Any]:
+def _convert(entry: dict[str, Any], where: str, algo: str = DEFAULT_ALGO) -> dict[str, Any]:
     """Check an entry's keys and values and convert them (see :func:`load_zoo_config`)."""
-    valid = valid_config_keys()
+    valid = valid_config_keys(algo)
     unknown = sorted(set(entry) - set(valid))
     if unknown:
         raise ZooConfigError(
@@ -237,19 +268,21 @@ def _convert(entry: dict[str, Any], where: str) -> dict[str, Any]:
 
 
 def load_zoo_config(
-    env_id: str, conf: str | Path | None = None, variant: str | None = None
+    env_id: str, conf: str | Path | None = None, variant: str | None = None, algo: str = DEFAULT_ALGO
 ) -> dict[str, Any]:
-    """SACWithModel keyword arguments (plus ``n_timesteps`` and ``policy``) for an env from a zoo config.
+    """A learner's keyword arguments (plus ``n_timesteps`` and ``policy``) for an env from a zoo config.
 
     Every value is checked by key (:func:`sb3_uduc.hyperparams.validate_hyperparams`) and converted:
     ``policy_kwargs`` strings are evaluated, numeric strings become numbers (YAML 1.1 reads ``1e-3`` as a
     string), ``n_timesteps`` becomes an int and ``train_freq`` lists become tuples (as rl_zoo3 does). The result
-    can be passed straight on: ``SACWithModel(env_id, **cfg)``.
+    can be passed straight on: ``SACWithModel(env_id, **cfg)`` (``TD3WithModel`` for ``algo="td3_with_model"``).
 
     :param env_id: env ID; perturbed suite IDs (``UDUC/WalkerWalk-damping5-v0``) use the nominal entry
-    :param conf: path of the YAML file (default: the bundled ``zoo_configs/sac_with_model.yml``)
+    :param conf: path of the YAML file (default: the learner's bundled ``zoo_configs/<algo>.yml``)
     :param variant: ``None``/``"paper"`` = the paper's settings (the un-suffixed key), ``"cpu"`` = the
         CPU-sized entry, or any other ``@<variant>`` suffix present in the file
+    :param algo: the model-based learner (``sac_with_model``, ``td3_with_model``, ``tqc_with_model``,
+        ``crossq_with_model``): its bundled file is the default and its keyword arguments are the valid keys
     :return: a fresh dict
     :raises FileNotFoundError: when ``conf`` does not exist
     :raises ZooEntryNotFoundError: (a ``KeyError``) when there is no entry for the env/variant
@@ -257,6 +290,6 @@ def load_zoo_config(
         :class:`ZooHyperparameterError` (also a :class:`~sb3_uduc.hyperparams.HyperparameterError`) for an
         invalid value (the message names the key, the value and what is expected)
     """
-    entry = raw_zoo_entry(env_id, conf, variant)
-    where = f"zoo entry {config_key(env_id, variant)} in {conf if conf is not None else DEFAULT_CONF}"
-    return _convert(entry, where)
+    entry = raw_zoo_entry(env_id, conf, variant, algo)
+    where = f"zoo entry {config_key(env_id, variant)} in {conf if conf is not None else default_conf(algo)}"
+    return _convert(entry, where, algo)

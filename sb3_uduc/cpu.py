@@ -84,13 +84,15 @@ def torch_threads(n: int | None) -> Iterator[None]:
 def estimate_update_seconds(
     policy: Any, batch_size: int, fast: bool = True, repeats: int = 20, budget_s: float = 0.25
 ) -> float:
-    """Rough wall time of one SAC gradient step of ``policy`` at ``batch_size`` on the current device.
+    """Rough wall time of one gradient step of ``policy`` at ``batch_size`` on the current device.
 
     Times up to ``repeats`` forward+backward passes (at least 3, and no more once ``budget_s`` has passed) of
     a deep copy of the actor and of the critics on random inputs, takes the fastest (the least disturbed by
-    other processes), after one warm-up, and scales it by :data:`UPDATE_COST_FACTOR`.
+    other processes), after one warm-up, and scales it by :data:`UPDATE_COST_FACTOR` (measured for SAC; for
+    TD3, TQC and CrossQ, whose updates have a similar structure, it is a rougher guide).
 
-    :param policy: an SB3 SAC policy (``actor``, ``critic``, ``observation_space``, ``action_space``)
+    :param policy: an SB3 / sb3-contrib actor-critic policy (``actor``, ``critic``, ``observation_space``,
+        ``action_space``): SAC's, TD3's, TQC's or CrossQ's
     :param batch_size: SAC batch size
     :param fast: the update is :func:`~sb3_uduc.fast_sac.fast_sac_train` (else SB3's ``SAC.train()``)
     :param repeats: most timed repetitions
@@ -108,9 +110,15 @@ def estimate_update_seconds(
     start = time.perf_counter()
     for i in range(int(repeats) + 1):
         t0 = time.perf_counter()
-        mean, log_std, _ = actor.get_action_dist_params(obs)
-        (mean.sum() + log_std.sum()).backward()
-        th.stack([q.sum() for q in critic(obs, act)]).sum().backward()
+        if hasattr(actor, "get_action_dist_params"):  # stochastic actors (SAC, TQC, CrossQ): no sampling
+            mean, log_std, _ = actor.get_action_dist_params(obs)
+            (mean.sum() + log_std.sum()).backward()
+        else:  # TD3's deterministic actor
+            actor(obs).sum().backward()
+        values = critic(obs, act)  # a tuple of Q-values, or TQC's quantile tensor
+        (
+            values.sum() if isinstance(values, th.Tensor) else th.stack([q.sum() for q in values]).sum()
+        ).backward()
         if i:
             best = min(best, time.perf_counter() - t0)
         if i >= 3 and time.perf_counter() - start > budget_s:
@@ -123,7 +131,7 @@ def _hours(seconds: float) -> str:
 
 
 def slow_run_warning(algo: Any, total_timesteps: int, cpu_entry: str | None = None) -> str | None:
-    """Warn once when the run's SAC updates alone are estimated to exceed :data:`SLOW_RUN_WARNING_S`.
+    """Warn once when the run's gradient updates alone are estimated to exceed :data:`SLOW_RUN_WARNING_S`.
 
     Only on a CPU device; the estimate is :func:`estimate_update_seconds` times the gradient steps the run
     will take (``gradient_steps`` per ``train_freq`` env steps after ``learning_starts``).
@@ -149,7 +157,7 @@ def slow_run_warning(algo: Any, total_timesteps: int, cpu_entry: str | None = No
     algo._slow_run_warned = True
     text = (
         f"{type(algo).__name__}: on this CPU, learn({int(total_timesteps)}) is estimated to take about "
-        f"{_hours(estimate)} for its SAC updates alone ({int(n_updates)} gradient steps at "
+        f"{_hours(estimate)} for its {getattr(algo, 'learner_label', '') or 'SAC'} updates alone ({int(n_updates)} gradient steps at "
         f"{per_update * 1e3:.0f} ms each, measured just now; {gradient_steps} per env step, batch "
         f"{int(algo.batch_size)})."
     )

@@ -1,0 +1,36 @@
+"""The model-based wrapper: MBPO's machinery for any SB3 / sb3-contrib off-policy learner.
+
+* :mod:`~sb3_uduc.model_based.core` -- :class:`ModelBasedMixin`: ensemble, trainer, synthetic buffer,
+  ModelEnv rollouts, rollout schedule, mixed sampling, ``model/*`` and ``time/*`` logging, threads and the
+  slow-run warning, zoo-config defaults;
+* :mod:`~sb3_uduc.model_based.persistence` -- save/load of the ensemble and its resume state, the synthetic
+  buffer beside the replay buffer, the load errors;
+* :mod:`~sb3_uduc.model_based.options` -- the model options, their defaults and their one description, the
+  handling of explicit constructor arguments.
+
+The learners built on it are in :mod:`sb3_uduc.learners` (``SACWithModel``, ``TD3WithModel``, ``TQCWithModel``,
+``CrossQWithModel``).
+"""
+
+from sb3_uduc.model_based.core import ModelBasedMixin
+from sb3_uduc.model_based.options import (
+    COMMON_MODEL_DEFAULTS,
+    LEARNER_OPTION_DEFAULTS,
+    MODEL_OPTION_DOCS,
+    UnknownOptionError,
+    compose_docstring,
+    records_passed_arguments,
+)
+from sb3_uduc.model_based.persistence import check_saved_zip, synthetic_buffer_path
+
+__all__ = [
+    "COMMON_MODEL_DEFAULTS",
+    "LEARNER_OPTION_DEFAULTS",
+    "MODEL_OPTION_DOCS",
+    "ModelBasedMixin",
+    "UnknownOptionError",
+    "check_saved_zip",
+    "compose_docstring",
+    "records_passed_arguments",
+    "synthetic_buffer_path",
+]
