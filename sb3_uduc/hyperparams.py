@@ -1,7 +1,9 @@
-"""Hyperparameter schema: every known SAC / SACWithModel / FastSAC option, checked by key before any env step.
+"""Hyperparameter schema: every known option of the learners, checked by key before any env step.
 
-:func:`validate_hyperparams` is called by every entry point -- keyword arguments of
-:class:`~sb3_uduc.SACWithModel` and :class:`~sb3_uduc.fast_sac.FastSAC`, zoo YAML entries
+The options of SB3's SAC and TD3, sb3-contrib's TQC and CrossQ, the model-based learners
+(:class:`~sb3_uduc.SACWithModel`, ``TD3WithModel``, ``TQCWithModel``, ``CrossQWithModel``) and
+:class:`~sb3_uduc.fast_sac.FastSAC`. :func:`validate_hyperparams` is called by every entry point -- keyword
+arguments of those classes, zoo YAML entries
 (:func:`sb3_uduc.config.load_zoo_config`), ``train --hyperparams`` and the sweep's presets, YAML configs and
 ``eval --hyperparams``. A bad value gives one :class:`HyperparameterError` naming the key, the value, what is
 expected and where the value came from, instead of a traceback from deep inside SB3 or torch after data
@@ -428,9 +430,10 @@ def _spec(expected: str, check: Checker, none: bool = False, none_means: str = "
 
 _POSITIVE_INT = _int(1)
 
-#: The known hyperparameters: SB3 SAC's constructor arguments, the SACWithModel model options
-#: (:data:`sb3_uduc.sac_with_model.MODEL_DEFAULTS`), FastSAC's extras, and the zoo keys ``policy`` and
-#: ``n_timesteps``. Other keys are left to the callers' unknown-key checks.
+#: The known hyperparameters: the constructor arguments of SB3's SAC and TD3 and sb3-contrib's TQC and CrossQ,
+#: the model options (:data:`sb3_uduc.model_based.COMMON_MODEL_DEFAULTS` and the learner-specific ones),
+#: FastSAC's extras, and the zoo keys ``policy`` and ``n_timesteps``. Other keys are left to the callers'
+#: unknown-key checks.
 HYPERPARAMETERS: dict[str, HyperparameterSpec] = {
     # --- zoo meta keys
     "policy": _spec(f"a policy name ({', '.join(_SAC_POLICIES)}) or a policy class", _check_policy),
@@ -469,10 +472,16 @@ HYPERPARAMETERS: dict[str, HyperparameterSpec] = {
     "verbose": _int(0),
     "seed": _int(0, none=True),
     "device": _spec("a torch device ('auto', 'cpu', 'cuda', 'cuda:0', ...)", _check_device),
+    # --- TD3 / CrossQ / TQC
+    "policy_delay": _POSITIVE_INT,
+    "target_policy_noise": _float(0.0),
+    "target_noise_clip": _float(0.0),
+    "top_quantiles_to_drop_per_net": _int(0),
     # --- FastSAC / SACWithModel extras
     "ent_coef_lr": _float(0.0, lo_open=True, none=True, none_means="use learning_rate"),
     "fast_update": _bool(),
     "n_threads": _spec("'auto' or an integer >= 1", _check_n_threads, none=True, none_means="leave torch's"),
+    "exploration_noise": _float(0.0, none=True, none_means="no exploration noise"),
     # --- SACWithModel model options
     "model_loss": _spec("a model loss name (valid choices: nll, l2, fdiv, uduc)", _check_model_loss),
     "ensemble_size": _POSITIVE_INT,

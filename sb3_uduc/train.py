@@ -1,14 +1,21 @@
-"""``python -m sb3_uduc train``: train SACWithModel (or plain SAC) on a task from a zoo config.
+"""``python -m sb3_uduc train``: train a model-based learner (or its model-free algorithm) from a zoo config.
 
 Example (the CPU-sized walker entry, MBPO + UDUC)::
 
     python -m sb3_uduc train --env UDUC/WalkerStand-v0 --conf zoo_configs/sac_with_model.yml --variant cpu
 
+``--algo`` names the learner, one scheme for all (:mod:`sb3_uduc.learners`): ``sac_with_model`` (the default),
+``td3_with_model``, ``tqc_with_model`` and ``crossq_with_model`` are the model-based learners (MBPO,
+``--model-loss nll|l2|fdiv|uduc``); ``sac``, ``td3``, ``tqc`` and ``crossq`` are the model-free algorithms of
+SB3 / sb3-contrib with the same entry's settings, model options dropped (TD3's ``exploration_noise`` becomes
+SB3's ``action_noise``). Each learner reads its own bundled file ``zoo_configs/<learner>_with_model.yml``
+unless ``--conf`` is given; ``tqc*`` and ``crossq*`` need the ``[contrib]`` extra.
+
 Writes into ``<log-folder>/<algo>/<env>_<seed>/``: ``model.zip``, ``config.yml`` (the resolved
 hyperparameters), ``monitor.csv`` (training episodes), ``progress.csv`` (SB3 logger: ``model/*``, ``train/*``,
 ``rollout/*``), tensorboard event files when tensorboard is installed, ``results.json`` (final evaluation,
 wall time and its breakdown) and, every ``--save-freq`` env steps, a checkpoint (``checkpoint.zip``, its
-replay buffer and, for SACWithModel, its synthetic buffer; each replaced atomically by the next).
+replay buffer and, for a model-based learner, its synthetic buffer; each replaced atomically by the next).
 
 Domain randomization (``--randomize narrow|wide|PARAM=LO:HI[:log] ...``, see
 :mod:`sb3_uduc.evaluation.dr`): the model trains on ``make_env(--env, randomize=...)``, new physics at every
@@ -64,8 +71,30 @@ EVAL_SEED_OFFSET = 10_000
 CHECKPOINT_ZIP = "checkpoint.zip"
 CHECKPOINT_BUFFER = "checkpoint_replay_buffer.pkl"
 
-#: ``--algo`` choices: the model-based learner and plain SAC with the same entry's SAC settings.
-ALGOS: tuple[str, ...] = ("sac_with_model", "sac")
+#: ``--algo`` choices: each learner's model-based version and its model-free algorithm with the same entry's
+#: settings (see the module docstring).
+ALGOS: tuple[str, ...] = (
+    "sac_with_model",
+    "sac",
+    "td3_with_model",
+    "td3",
+    "tqc_with_model",
+    "tqc",
+    "crossq_with_model",
+    "crossq",
+)
+
+
+def _learner(algo: str) -> tuple[Any, bool]:
+    """``--algo`` -> (its :class:`~sb3_uduc.learners.Learner`, whether it is the model-based version)."""
+    from sb3_uduc.learners import get_learner, learner_of_zoo_name
+
+    if algo not in ALGOS:
+        raise ValueError(f"unknown --algo {algo!r}; valid choices: {', '.join(ALGOS)}")
+    if algo.endswith("_with_model"):
+        return learner_of_zoo_name(algo), True
+    return get_learner(algo), False
+
 
 #: Constructor arguments the CLI sets from its own options (``--hyperparams`` must not set them).
 _CLI_OWNED: dict[str, str] = {
@@ -123,39 +152,41 @@ def resolve_hyperparams(
     """Constructor kwargs for ``algo`` from a zoo entry plus overrides.
 
     :param env_id: training env ID
-    :param conf: zoo YAML (``None``: the bundled one)
+    :param conf: zoo YAML (``None``: the learner's bundled one)
     :param variant: entry variant (``None``/``"paper"``, ``"cpu"``, ...)
-    :param algo: ``"sac_with_model"`` or ``"sac"`` (keeps only the keyword arguments SB3's SAC accepts)
+    :param algo: an ``--algo`` choice (:data:`ALGOS`): a model-based learner (``"sac_with_model"``, ...) or
+        a model-free one (``"sac"``, ...: keeps only the keyword arguments that algorithm accepts)
     :param overrides: applied last, checked and converted like the YAML values
         (:func:`sb3_uduc.hyperparams.validate_hyperparams`: ``policy_kwargs`` strings are evaluated, numeric
         strings become numbers)
     :return: ``(kwargs including "policy", n_timesteps or None)``
     :raises ValueError: for an unknown algo, an unknown override, an invalid value
-        (:class:`~sb3_uduc.hyperparams.HyperparameterError`) or a model option with ``algo="sac"``
+        (:class:`~sb3_uduc.hyperparams.HyperparameterError`) or a model option with a model-free algo
+    :raises ImportError: for ``tqc*`` / ``crossq*`` without sb3-contrib (the message names the extra)
     """
     from sb3_uduc.config import load_zoo_config
     from sb3_uduc.hyperparams import validate_hyperparams
-    from sb3_uduc.sac_with_model import SACWithModel, _sac_kwarg_names
 
-    if algo not in ALGOS:
-        raise ValueError(f"unknown --algo {algo!r}; valid choices: {', '.join(ALGOS)}")
-    cfg = load_zoo_config(env_id, conf=conf, variant=variant)
+    learner, model_based = _learner(algo)
+    model_cls = learner.model_based_class()
+    cfg = load_zoo_config(env_id, conf=conf, variant=variant, algo=learner.zoo_name)
     overrides = dict(overrides or {})
-    SACWithModel.check_kwargs({k: v for k, v in overrides.items() if k not in ("policy", "n_timesteps")})
+    model_cls.check_kwargs({k: v for k, v in overrides.items() if k not in ("policy", "n_timesteps")})
     overrides = validate_hyperparams(overrides, where="hyperparameter overrides")
-    sac_names = {*_sac_kwarg_names(), "policy", "n_timesteps"}
-    if algo == "sac":
-        model_only = sorted(set(overrides) - sac_names)
+    free_names = {*learner.model_free_kwarg_names(), "policy", "n_timesteps"}
+    if not model_based:
+        model_only = sorted(set(overrides) - free_names)
         if model_only:
+            origin = "Stable-Baselines3" if not learner.contrib else "sb3-contrib"
             raise ValueError(
-                f"--algo sac (Stable-Baselines3's SAC, no dynamics model) does not take "
-                f"{', '.join(map(repr, model_only))}: SACWithModel option(s), use --algo sac_with_model"
+                f"--algo {algo} ({origin}'s {learner.label}, no dynamics model) does not take "
+                f"{', '.join(map(repr, model_only))}: {model_cls.__name__} option(s), use --algo {learner.zoo_name}"
             )
     cfg.update(overrides)
     n_timesteps = cfg.pop("n_timesteps", None)
     kwargs: dict[str, Any] = {"policy": cfg.pop("policy", "MlpPolicy"), **cfg}
-    if algo == "sac":  # the same entry's SAC settings; its model options are dropped
-        kwargs = {k: v for k, v in kwargs.items() if k in sac_names}
+    if not model_based:  # the same entry's agent settings; its model options are dropped
+        kwargs = {k: v for k, v in kwargs.items() if k in free_names}
     return kwargs, None if n_timesteps is None else int(n_timesteps)
 
 
@@ -166,7 +197,8 @@ def build_parser() -> argparse.ArgumentParser:
     """
     p = argparse.ArgumentParser(
         prog="python -m sb3_uduc train",
-        description="Train SACWithModel (MBPO + nll/l2/fdiv/uduc ensemble loss) or SAC from a zoo config.",
+        description="Train a model-based learner (MBPO + nll/l2/fdiv/uduc ensemble loss on SAC, TD3, TQC or "
+        "CrossQ: --algo <learner>_with_model) or the model-free learner (--algo <learner>) from a zoo config.",
         formatter_class=DefaultsHelpFormatter,
     )
     p.add_argument(
@@ -187,14 +219,23 @@ def build_parser() -> argparse.ArgumentParser:
         help="env steps between checkpoints, 0: none (default: a tenth of the run, at least 1000)",
     )
     p.add_argument(
-        "--conf", default=None, help="zoo YAML (default: the bundled zoo_configs/sac_with_model.yml)"
+        "--conf",
+        default=None,
+        help="zoo YAML (default: the learner's bundled zoo_configs/<learner>_with_model.yml, e.g. "
+        "zoo_configs/sac_with_model.yml)",
     )
     p.add_argument("--variant", default=None, help="entry variant: paper (default, Table 4/5) or cpu")
-    p.add_argument("--algo", default="sac_with_model", choices=ALGOS, help="learner")
+    p.add_argument(
+        "--algo",
+        default="sac_with_model",
+        choices=ALGOS,
+        help="learner: <learner>_with_model is MBPO on that learner, <learner> alone the model-free algorithm "
+        "(tqc and crossq need the [contrib] extra)",
+    )
     p.add_argument(
         "--model-loss",
         default=None,
-        help="override model_loss: nll, l2, fdiv or uduc (--algo sac_with_model only; default: the entry's)",
+        help="override model_loss: nll, l2, fdiv or uduc (model-based --algo only; default: the entry's)",
     )
     p.add_argument(
         "-n",
@@ -234,7 +275,7 @@ def build_parser() -> argparse.ArgumentParser:
 
 
 def check_args(args: argparse.Namespace) -> None:
-    """Check the parsed options that argparse cannot (ranges, --model-loss with --algo sac).
+    """Check the parsed options that argparse cannot (ranges, --model-loss with a model-free --algo).
 
     :param args: parsed :func:`build_parser` arguments
     :raises ValueError: naming the option, the value and what it accepts
@@ -256,10 +297,10 @@ def check_args(args: argparse.Namespace) -> None:
     if args.model_loss is not None:
         from sb3_uduc.hyperparams import HYPERPARAMETERS, validate_hyperparams
 
-        if args.algo != "sac_with_model":
+        if not args.algo.endswith("_with_model"):
             raise ValueError(
-                f"--model-loss {args.model_loss} needs --algo sac_with_model (--algo {args.algo} has no dynamics "
-                f"model); --model-loss accepts {HYPERPARAMETERS['model_loss'].expected}"
+                f"--model-loss {args.model_loss} needs --algo {args.algo}_with_model (--algo {args.algo} has no "
+                f"dynamics model); --model-loss accepts {HYPERPARAMETERS['model_loss'].expected}"
             )
         validate_hyperparams({"model_loss": args.model_loss}, where="--model-loss")
 
@@ -290,7 +331,7 @@ def run(args: argparse.Namespace) -> dict[str, Any]:
         check_args(args)
         torch.set_num_threads(int(args.threads))
         model, n_timesteps, run_dir = _resume(args) if args.resume is not None else _setup(args)
-    except (KeyError, ValueError, TypeError, FileNotFoundError) as exc:
+    except (KeyError, ValueError, TypeError, FileNotFoundError, ImportError) as exc:
         msg = str(exc.args[0]) if isinstance(exc, KeyError) and exc.args else str(exc)
         raise TrainConfigError(msg) from exc
     done = int(model.num_timesteps)
@@ -371,11 +412,10 @@ def run(args: argparse.Namespace) -> dict[str, Any]:
 
 def _setup(args: argparse.Namespace) -> tuple[Any, int, Path]:
     """Resolve the hyperparameters and build the env and the model (all configuration errors happen here)."""
-    from stable_baselines3 import SAC
     from stable_baselines3.common.monitor import Monitor
 
     from sb3_uduc.hyperparams import validate_hyperparams
-    from sb3_uduc.sac_with_model import SACWithModel
+    from sb3_uduc.learners import make_model_free
 
     overrides = parse_hyperparams(args.hyperparams)
     owned = [f"{k!r} (use {_CLI_OWNED[k]})" for k in overrides if k in _CLI_OWNED]
@@ -409,12 +449,12 @@ def _setup(args: argparse.Namespace) -> tuple[Any, int, Path]:
     )
     env = Monitor(_train_env(args.env, args.dr_ranges), str(run_dir / "monitor.csv"))
     policy = kwargs.pop("policy")
-    if args.algo == "sac":
-        model: Any = SAC(policy, env, seed=args.seed, device=args.device, verbose=args.verbose, **kwargs)
+    learner, model_based = _learner(args.algo)
+    common = {"seed": args.seed, "device": args.device, "verbose": args.verbose}
+    if model_based:
+        model: Any = learner.model_based_class()(policy, env, zoo_variant=None, **common, **kwargs)
     else:
-        model = SACWithModel(
-            policy, env, seed=args.seed, device=args.device, verbose=args.verbose, zoo_variant=None, **kwargs
-        )
+        model = make_model_free(learner.name, policy, env, **common, **kwargs)
     return model, n_timesteps, run_dir
 
 
@@ -461,7 +501,7 @@ def new_run_dir(parent: Path, name: str) -> Path:
 
 
 class RunCheckpoint(BaseCallback):
-    """Every ``save_freq`` env steps: the model, its replay buffer (and SACWithModel's synthetic buffer) as ONE
+    """Every ``save_freq`` env steps: the model, its replay buffer (and a model-based learner's synthetic buffer) as ONE
     rolling checkpoint in the run folder, each file written to a temporary name and then renamed, so a run
     killed while saving keeps its previous checkpoint.
 
@@ -502,10 +542,7 @@ class RunCheckpoint(BaseCallback):
 
 def _resume(args: argparse.Namespace) -> tuple[Any, int, Path]:
     """Load the checkpoint of ``args.resume`` (model, replay buffer, synthetic buffer) and its config."""
-    from stable_baselines3 import SAC
     from stable_baselines3.common.monitor import Monitor
-
-    from sb3_uduc.sac_with_model import SACWithModel
 
     run_dir = Path(args.resume)
     config_path = run_dir / "config.yml"
@@ -536,7 +573,8 @@ def _resume(args: argparse.Namespace) -> tuple[Any, int, Path]:
             " (drop --randomize: the run's config.yml fixes it)"
         )
     env = Monitor(_train_env(args.env, args.dr_ranges), str(run_dir / "monitor.csv"), override_existing=False)
-    cls: Any = SAC if args.algo == "sac" else SACWithModel
+    learner, model_based = _learner(args.algo)
+    cls: Any = learner.model_based_class() if model_based else learner.model_free_class()
     model = cls.load(run_dir / CHECKPOINT_ZIP, env=env, device=args.device)
     model.load_replay_buffer(run_dir / CHECKPOINT_BUFFER)
     progress = run_dir / "progress.csv"

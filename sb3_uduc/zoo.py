@@ -1,4 +1,4 @@
-"""Run rl_zoo3's training script with ``SACWithModel`` in its algorithm table (optional ``[zoo]`` extra).
+"""Run rl_zoo3's training script with the model-based learners in its algorithm table (optional ``[zoo]`` extra).
 
 Install the extra from a clone of this repository (the package is not on a package index)::
 
@@ -8,9 +8,10 @@ Usage (any rl_zoo3 ``train.py`` option works; ``--variant`` is added)::
 
     python -m sb3_uduc.zoo --algo sac_with_model --env UDUC/WalkerStand-v0 --variant cpu -n 20000 --progress
 
-* ``--algo`` defaults to ``sac_with_model``, i.e. :class:`sb3_uduc.SACWithModel` (rl_zoo3's own algorithms
-  stay available);
-* ``--conf-file`` defaults to the bundled ``zoo_configs/sac_with_model.yml`` (rl_zoo3 reads it as is);
+* ``--algo`` defaults to ``sac_with_model``, i.e. :class:`sb3_uduc.SACWithModel`; ``td3_with_model``,
+  ``tqc_with_model`` and ``crossq_with_model`` (the last two with the ``[contrib]`` extra) are registered too,
+  and rl_zoo3's own algorithms stay available;
+* ``--conf-file`` defaults to the learner's bundled ``zoo_configs/<algo>.yml`` (rl_zoo3 reads it as is);
 * ``--variant NAME`` picks the ``<env>@NAME`` entry of that file: rl_zoo3 looks entries up by the bare env
   ID, so the launcher writes that one entry under the env ID into a temporary YAML and passes it on (the
   same happens for perturbed suite IDs, which use their nominal task's entry);
@@ -33,10 +34,25 @@ import yaml
 
 from sb3_uduc.allocator import tune_malloc_from_env
 
-__all__ = ["ALGO_NAME", "DEFAULT_SEED", "build_rl_zoo3_argv", "main", "register_with_rl_zoo3"]
+__all__ = [
+    "ALGO_NAME",
+    "DEFAULT_SEED",
+    "MODEL_BASED_ALGOS",
+    "build_rl_zoo3_argv",
+    "main",
+    "register_with_rl_zoo3",
+]
 
-#: Name of SACWithModel in rl_zoo3's algorithm table.
+#: Name of SACWithModel in rl_zoo3's algorithm table (the launcher's default ``--algo``).
 ALGO_NAME = "sac_with_model"
+
+#: The model-based learners' names in rl_zoo3's algorithm table (each has its bundled zoo config).
+MODEL_BASED_ALGOS: tuple[str, ...] = (
+    "sac_with_model",
+    "td3_with_model",
+    "tqc_with_model",
+    "crossq_with_model",
+)
 
 #: Seed used when ``--seed`` is not given (rl_zoo3's own default, -1, draws a random one).
 DEFAULT_SEED = 0
@@ -49,7 +65,8 @@ class LauncherError(ValueError):
 
 
 def register_with_rl_zoo3() -> None:
-    """Add ``SACWithModel`` to ``rl_zoo3.utils.ALGOS`` (idempotent).
+    """Add the model-based learners to ``rl_zoo3.utils.ALGOS`` (idempotent; TQC's and CrossQ's only when
+    sb3-contrib is installed -- rl_zoo3 needs it anyway).
 
     :raises ImportError: when rl_zoo3 is not installed (``pip install -e ".[zoo]"`` in a clone)
     """
@@ -57,16 +74,19 @@ def register_with_rl_zoo3() -> None:
         from rl_zoo3.utils import ALGOS
     except ImportError as exc:
         raise ImportError(f"rl_zoo3 is not installed: {_INSTALL_HINT}") from exc
-    from sb3_uduc.sac_with_model import SACWithModel
+    from sb3_uduc.learners import LEARNERS
 
-    ALGOS[ALGO_NAME] = SACWithModel
+    for learner in LEARNERS.values():
+        if learner.available():
+            ALGOS[learner.zoo_name] = learner.model_based_class()
 
 
 def _parser() -> argparse.ArgumentParser:
     p = argparse.ArgumentParser(
         prog="python -m sb3_uduc.zoo",
-        description="rl_zoo3's train.py with SACWithModel registered as 'sac_with_model' and the bundled zoo "
-        "config as the default --conf-file. Needs the [zoo] extra: " + _INSTALL_HINT + ".",
+        description="rl_zoo3's train.py with SACWithModel registered as 'sac_with_model' (and TD3WithModel, "
+        "TQCWithModel, CrossQWithModel as td3_with_model, tqc_with_model, crossq_with_model) and the learner's "
+        "bundled zoo config as the default --conf-file. Needs the [zoo] extra: " + _INSTALL_HINT + ".",
         epilog="Every other rl_zoo3 train.py option passes through unchanged, e.g. -n/--n-timesteps, "
         "--eval-freq (-1: no evaluation), -f/--log-folder (default logs), -params/--hyperparams key:value, "
         "--env-kwargs, --device, --verbose; `python -m rl_zoo3.train --help` lists them all.",
@@ -75,7 +95,8 @@ def _parser() -> argparse.ArgumentParser:
     p.add_argument(
         "--algo",
         default=ALGO_NAME,
-        help="algorithm from rl_zoo3's table (default: %(default)s = sb3_uduc.SACWithModel)",
+        help="algorithm from rl_zoo3's table (default: %(default)s = sb3_uduc.SACWithModel; also "
+        "td3_with_model, tqc_with_model, crossq_with_model)",
     )
     p.add_argument(
         "--env",
@@ -94,8 +115,8 @@ def _parser() -> argparse.ArgumentParser:
         "-conf",
         "--conf-file",
         metavar="YAML",
-        help="hyperparameter YAML in rl_zoo3's format (not given: sb3_uduc/zoo_configs/sac_with_model.yml "
-        "for --algo sac_with_model, rl_zoo3's own files for its algorithms)",
+        help="hyperparameter YAML in rl_zoo3's format (not given: sb3_uduc/zoo_configs/<algo>.yml for the "
+        "model-based learners, e.g. sac_with_model.yml, rl_zoo3's own files for its algorithms)",
     )
     p.add_argument(
         "--seed",
@@ -128,7 +149,7 @@ def build_rl_zoo3_argv(argv: Sequence[str]) -> tuple[list[str], str | None]:
     :raises SystemExit: for ``--help`` (code 0) or an invalid value of a launcher option (code 2)
     """
     import sb3_uduc  # noqa: F401  (registers the UDUC/... IDs)
-    from sb3_uduc.config import DEFAULT_CONF, config_key, raw_zoo_entry
+    from sb3_uduc.config import DEFAULT_ALGO, config_key, default_conf, raw_zoo_entry
     from sb3_uduc.envs import ensure_registered, is_uduc_id
 
     opts, rest = _parser().parse_known_args(list(argv))
@@ -139,18 +160,19 @@ def build_rl_zoo3_argv(argv: Sequence[str]) -> tuple[list[str], str | None]:
     if env_id is not None and is_uduc_id(env_id):
         env_id = ensure_registered(env_id)
     tmp_path = None
+    algo = opts.algo if opts.algo in MODEL_BASED_ALGOS else DEFAULT_ALGO
     if env_id is not None and (opts.variant is not None or config_key(env_id) != env_id):
         # rl_zoo3 looks the bare env ID up: write the chosen entry (variant / nominal task) under it.
         try:
-            entry = raw_zoo_entry(env_id, conf=conf, variant=opts.variant)
+            entry = raw_zoo_entry(env_id, conf=conf, variant=opts.variant, algo=algo)
         except (KeyError, ValueError, FileNotFoundError) as exc:
             raise LauncherError(str(exc)) from None
         with tempfile.NamedTemporaryFile("w", suffix=".yml", delete=False) as fh:
             yaml.safe_dump({env_id: entry}, fh, sort_keys=False)
             tmp_path = fh.name
         conf = tmp_path
-    elif conf is None and opts.algo == ALGO_NAME:
-        conf = str(DEFAULT_CONF)
+    elif conf is None and opts.algo in MODEL_BASED_ALGOS:
+        conf = str(default_conf(opts.algo))
     out = ["--algo", opts.algo, "--seed", str(opts.seed)]
     if env_id is not None:
         out += ["--env", env_id]
@@ -164,7 +186,7 @@ def build_rl_zoo3_argv(argv: Sequence[str]) -> tuple[list[str], str | None]:
 
 
 def main(argv: Sequence[str] | None = None) -> int:
-    """Run rl_zoo3's ``train()`` with SACWithModel registered.
+    """Run rl_zoo3's ``train()`` with the model-based learners registered.
 
     :param argv: rl_zoo3 ``train.py`` arguments plus ``--variant`` (default: ``sys.argv[1:]``)
     :return: exit code (0 also for ``--help``; 1: rl_zoo3 missing; 2: bad launcher options)

@@ -18,11 +18,20 @@ entry -- trained on the randomized task ``make_env(<training env>, randomize=<th
 Their nominal return, training curve and evaluation cells use the same unrandomized envs as every other
 algorithm.
 
-Hyperparameters come from the zoo configs (:func:`sb3_uduc.config.load_zoo_config`); the SAC references get
-the same entry with the model-specific keys removed (only the keyword arguments of
-:meth:`sb3_uduc.fast_sac.FastSAC.valid_kwargs` are kept), so that all share the actor/critic settings.
-Saved models of either class load for evaluation (:func:`detect_class`, :func:`load_model`): SACWithModel,
-FastSAC and plain SB3 ``SAC`` zips (older sweeps trained ``sac`` with SB3's class).
+Other learners (:mod:`sb3_uduc.learners`): ``<learner>-nll``, ``<learner>-l2``, ``<learner>-fdiv`` and
+``<learner>-uduc`` for ``td3`` (SB3), ``tqc`` and ``crossq`` (sb3-contrib, the ``[contrib]`` extra) are MBPO on
+that learner (``TD3WithModel``, ... with the matching ``model_loss``; labels ``MBPO-TD3``, ``MBPO-TD3+UDUC``,
+...), and ``td3``, ``tqc``, ``crossq`` its model-free algorithm at 1 gradient step per env step, like ``sac``
+(SB3's / sb3-contrib's own class; TD3's ``exploration_noise`` becomes its ``action_noise``). ``sac-nll``,
+``sac-l2``, ``sac-fdiv`` and ``sac-uduc`` are other names of ``nll``, ``l2``, ``fdiv`` and ``uduc``. Each
+learner reads its own zoo config (``zoo_configs/<learner>_with_model.yml``).
+
+Hyperparameters come from the zoo configs (:func:`sb3_uduc.config.load_zoo_config`); the model-free references
+get the same entry with the model-specific keys removed (only the keyword arguments of
+:meth:`sb3_uduc.fast_sac.FastSAC.valid_kwargs`, or of the learner's model-free class, are kept), so that all
+share the actor/critic settings. Saved models of every class load for evaluation (:func:`detect_class`,
+:func:`load_model`): the model-based learners, FastSAC and plain SB3 / sb3-contrib zips (older sweeps
+trained ``sac`` with SB3's class).
 """
 
 from __future__ import annotations
@@ -40,6 +49,7 @@ from stable_baselines3.common.base_class import BaseAlgorithm
 
 __all__ = [
     "ALGORITHMS",
+    "ALGORITHM_ALIASES",
     "FALLBACK_SAC_KWARGS",
     "RANDOMIZED_ALGORITHMS",
     "SWEEP_OWNED_KWARGS",
@@ -79,11 +89,13 @@ class AlgorithmSpec:
     :param class_path: ``"module:ClassName"`` of the SB3 algorithm class
     :param fixed_kwargs: constructor keyword arguments that define the variant (e.g. ``model_loss="uduc"``);
         they override the zoo config
-    :param model_based: whether the class is ``SACWithModel`` (uses the full zoo entry) or a model-free SAC
-        (keeps only the keyword arguments :meth:`sb3_uduc.fast_sac.FastSAC.valid_kwargs` lists)
+    :param model_based: whether the class is a model-based learner (``SACWithModel``, ...: uses the full zoo
+        entry) or a model-free one (keeps only the keyword arguments of :meth:`kwarg_names`)
     :param description: one line for ``--list`` and the docs
     :param randomized: trained on the domain-randomized task (the sweep's ``dr_ranges``) instead of the
         nominal one; evaluated like the others
+    :param learner: the learner (:mod:`sb3_uduc.learners`): ``sac``, ``td3``, ``tqc`` or ``crossq``; its zoo
+        config is ``zoo_configs/<learner>_with_model.yml``
     """
 
     name: str
@@ -93,19 +105,94 @@ class AlgorithmSpec:
     model_based: bool = True
     description: str = ""
     randomized: bool = False
+    learner: str = "sac"
 
     def load_class(self) -> type[BaseAlgorithm]:
         """Import the algorithm class.
 
         :return: the class named by :attr:`class_path`
+        :raises ImportError: for a TQC / CrossQ class without sb3-contrib (the message names the extra)
         """
+        from sb3_uduc.learners import contrib_missing
+
         module_name, class_name = self.class_path.split(":")
-        return getattr(importlib.import_module(module_name), class_name)
+        try:
+            return getattr(importlib.import_module(module_name), class_name)
+        except ImportError as exc:
+            if "[contrib]" in str(exc) or not (exc.name or "").startswith("sb3_contrib"):
+                raise
+            raise ImportError(contrib_missing(f"the sweep's {self.name!r}")) from exc
+
+    @property
+    def zoo_name(self) -> str:
+        """The learner's zoo config name (``sac_with_model``, ``td3_with_model``, ...)."""
+        return f"{self.learner}_with_model"
+
+    def kwarg_names(self) -> set[str]:
+        """The constructor arguments of the class (``policy`` included).
+
+        :return: names
+        """
+        if self.model_based:
+            return {"policy", *self.load_class().valid_kwargs()}  # type: ignore[attr-defined]
+        if self.class_path == _FAST_SAC:
+            from sb3_uduc.fast_sac import FastSAC
+
+            return {"policy", *FastSAC.valid_kwargs()}
+        from sb3_uduc.learners import get_learner
+
+        return {"policy", *get_learner(self.learner).model_free_kwarg_names()}
+
+    def make(self, policy: Any, env: Any, **kwargs: Any) -> BaseAlgorithm:
+        """Build the algorithm (model-free TD3 gets its ``exploration_noise`` as ``action_noise``).
+
+        :param policy: policy name or class
+        :param env: the training env
+        :param kwargs: constructor keyword arguments
+        :return: the algorithm
+        """
+        if self.model_based or self.class_path == _FAST_SAC:
+            return self.load_class()(policy, env, **kwargs)
+        from sb3_uduc.learners import make_model_free
+
+        return make_model_free(self.learner, policy, env, **kwargs)
 
 
 _SWM = "sb3_uduc.sac_with_model:SACWithModel"
 _FAST_SAC = "sb3_uduc.fast_sac:FastSAC"
 _SB3_SAC = "stable_baselines3:SAC"
+
+
+def _other_learners() -> dict[str, AlgorithmSpec]:
+    """MBPO with each loss on TD3, TQC and CrossQ, and their model-free references (see the module docstring)."""
+    from sb3_uduc.learners import LEARNERS
+
+    out: dict[str, AlgorithmSpec] = {}
+    suffix = {"nll": "", "l2": "+L2", "fdiv": "+FDIV", "uduc": "+UDUC"}
+    for learner in LEARNERS.values():
+        if learner.name == "sac":
+            continue
+        for loss, tail in suffix.items():
+            name = f"{learner.name}-{loss}"
+            out[name] = AlgorithmSpec(
+                name,
+                f"MBPO-{learner.label}{tail}",
+                learner.model_based,
+                {"model_loss": loss},
+                description=f"MBPO on {learner.label} ({loss} ensemble loss)",
+                learner=learner.name,
+            )
+        out[learner.name] = AlgorithmSpec(
+            learner.name,
+            learner.label,
+            learner.model_free,
+            {"gradient_steps": 1},
+            model_based=False,
+            description=f"model-free reference: {learner.label} at 1 gradient step per env step",
+            learner=learner.name,
+        )
+    return out
+
 
 #: The algorithms of the sweep, keyed by command-line name.
 ALGORITHMS: dict[str, AlgorithmSpec] = {
@@ -158,6 +245,11 @@ ALGORITHMS: dict[str, AlgorithmSpec] = {
     ),
 }
 
+ALGORITHMS.update(_other_learners())
+
+#: Other names of registered algorithms (``sac-uduc`` is ``uduc``: MBPO on SAC).
+ALGORITHM_ALIASES: dict[str, str] = {f"sac-{loss}": loss for loss in ("nll", "l2", "fdiv", "uduc")}
+
 #: Algorithms trained on the domain-randomized task (:attr:`AlgorithmSpec.randomized`).
 RANDOMIZED_ALGORITHMS: tuple[str, ...] = tuple(name for name, spec in ALGORITHMS.items() if spec.randomized)
 
@@ -190,6 +282,7 @@ def get_algorithm(name: str) -> AlgorithmSpec:
     :raises UnknownAlgorithmError: for a name that is not registered; the message lists the valid names
     """
     key = name.lower()
+    key = ALGORITHM_ALIASES.get(key, key)
     if key not in ALGORITHMS:
         raise UnknownAlgorithmError(f"unknown algorithm {name!r}; valid algorithms: {', '.join(ALGORITHMS)}")
     return ALGORITHMS[key]
@@ -212,13 +305,6 @@ def validate_algorithms(names: Sequence[str]) -> list[str]:
     return out
 
 
-def _model_free_params() -> set[str]:
-    """Constructor arguments of the model-free references (``policy`` and :meth:`FastSAC.valid_kwargs`)."""
-    from sb3_uduc.fast_sac import FastSAC
-
-    return {"policy", *FastSAC.valid_kwargs()}
-
-
 #: Constructor arguments that the sweep sets itself (``--hyperparams`` may not): name -> what to use instead.
 SWEEP_OWNED_KWARGS: dict[str, str] = {
     "seed": "the training seeds are --seeds / --seed-offset",
@@ -237,15 +323,10 @@ def override_keys(algo: str) -> list[str]:
     :param algo: registry name
     :return: sorted names (``policy`` and the class's constructor arguments, less :data:`SWEEP_OWNED_KWARGS`
         and the algorithm's fixed keyword arguments)
+    :raises ImportError: for a TQC / CrossQ algorithm without sb3-contrib
     """
     spec = get_algorithm(algo)
-    if spec.model_based:
-        from sb3_uduc.sac_with_model import SACWithModel
-
-        names = {"policy", *SACWithModel.valid_kwargs()}
-    else:
-        names = _model_free_params()
-    return sorted(names - set(SWEEP_OWNED_KWARGS) - set(spec.fixed_kwargs))
+    return sorted(spec.kwarg_names() - set(SWEEP_OWNED_KWARGS) - set(spec.fixed_kwargs))
 
 
 def check_overrides(overrides: Mapping[str, Any], algos: Sequence[str] | None = None) -> None:
@@ -258,22 +339,31 @@ def check_overrides(overrides: Mapping[str, Any], algos: Sequence[str] | None = 
     ``sac``, taken by ``nll`` and ``sac-utd``) applies to the algorithms that take it.
 
     :param overrides: the overrides
-    :param algos: the sweep's algorithms (default: all registered ones)
+    :param algos: the sweep's algorithms (default: all registered ones whose packages are installed)
+    :raises ImportError: when one of ``algos`` needs sb3-contrib and it is not installed
     :raises ValueError: for a key set by the sweep itself, a key fixed by an algorithm's name that no algorithm
         of ``algos`` takes otherwise (``model_loss``), a key unknown to every registered algorithm, or one that
         none of ``algos`` takes
     """
-    names = list(ALGORITHMS) if algos is None else [get_algorithm(a).name for a in algos]
+    requested = None if algos is None else [get_algorithm(a).name for a in algos]
     owned = [k for k in overrides if k in SWEEP_OWNED_KWARGS]
     if owned:
         raise ValueError(
             "hyperparameter(s) set by the sweep itself: "
             + "; ".join(f"{k!r} ({SWEEP_OWNED_KWARGS[k]})" for k in owned)
         )
-    every = {a: set(override_keys(a)) for a in ALGORITHMS}
+    every: dict[str, set[str]] = {}
+    for a in ALGORITHMS:
+        try:
+            every[a] = set(override_keys(a))
+        except ImportError:  # sb3-contrib is not installed: an error only when the sweep uses the algorithm
+            if requested is not None and a in requested:
+                raise
+    names = list(every) if requested is None else requested
+    fixed_owners = list(every)
     taken = set().union(*(every[a] for a in names))
     fixed = {
-        k: [a for a in ALGORITHMS if k in ALGORITHMS[a].fixed_kwargs] for k in overrides if k not in taken
+        k: [a for a in fixed_owners if k in ALGORITHMS[a].fixed_kwargs] for k in overrides if k not in taken
     }
     fixed = {k: v for k, v in fixed.items() if v}
     if fixed:
@@ -296,18 +386,19 @@ def check_overrides(overrides: Mapping[str, Any], algos: Sequence[str] | None = 
         )
     unused = sorted(set(overrides) - set(sweep_keys))
     if unused:
-        takers = sorted({a for a in ALGORITHMS for k in unused if k in every[a]}, key=list(ALGORITHMS).index)
+        takers = sorted({a for a in every for k in unused if k in every[a]}, key=list(ALGORITHMS).index)
         raise ValueError(
             f"hyperparameter(s) {', '.join(map(repr, unused))} apply to none of this sweep's algorithms "
             f"({', '.join(names)}); they are options of {', '.join(takers)}"
         )
 
 
-def zoo_entry(env_id: str, variant: str | None) -> dict[str, Any] | None:
+def zoo_entry(env_id: str, variant: str | None, algo: str = "sac_with_model") -> dict[str, Any] | None:
     """The zoo entry for an environment (a fresh dict), or ``None`` when there is none.
 
     :param env_id: environment ID (perturbed suite IDs use their nominal entry)
     :param variant: zoo variant; ``None`` = the un-suffixed (paper) entry
+    :param algo: whose zoo config (:attr:`AlgorithmSpec.zoo_name`: ``sac_with_model``, ``td3_with_model``, ...)
     :return: the entry, or ``None`` when the file has no entry for ``env_id`` and ``variant`` is ``None``
     :raises ValueError: when a named ``variant`` does not exist
     """
@@ -316,7 +407,7 @@ def zoo_entry(env_id: str, variant: str | None) -> dict[str, Any] | None:
     except ImportError:
         return None
     try:
-        return dict(load_zoo_config(env_id, conf=None, variant=variant))
+        return dict(load_zoo_config(env_id, conf=None, variant=variant, algo=algo))
     except (KeyError, FileNotFoundError) as exc:
         if variant is not None:
             # A named variant that does not exist is a user error, not something to paper over.
@@ -350,11 +441,12 @@ def resolve_hyperparams(
     overrides = dict(overrides or {})
     check_overrides(overrides)
     overrides = validate_hyperparams(overrides, where="hyperparameter overrides")
-    zoo = zoo_entry(env_id, variant)
+    zoo = zoo_entry(env_id, variant, spec.zoo_name)
     if zoo is None:
         if spec.model_based:
+            cls = spec.class_path.partition(":")[2]
             raise ValueError(
-                f"no zoo config for {env_id!r}; {spec.name!r} (SACWithModel) needs one "
+                f"no zoo config for {env_id!r}; {spec.name!r} ({cls}) needs one "
                 "(plain 'sac' falls back to small built-in settings)"
             )
         zoo = dict(FALLBACK_SAC_KWARGS)
@@ -363,7 +455,7 @@ def resolve_hyperparams(
         zoo.pop(key, None)
     kwargs: dict[str, Any] = {"policy": "MlpPolicy", **zoo, **dict(spec.fixed_kwargs)}
     if not spec.model_based:
-        allowed = _model_free_params()
+        allowed = spec.kwarg_names()
         kwargs = {k: v for k, v in kwargs.items() if k in allowed}
     accepted = set(override_keys(spec.name))
     for key, value in overrides.items():
@@ -388,8 +480,10 @@ def _jsonable(value: Any) -> Any:
 def detect_class(source: str | Path | bytes) -> str:
     """Which class saved a model zip, read from the saved attributes (SB3 zips do not name the class).
 
-    ``SACWithModel`` saves ``model_loss``, :class:`~sb3_uduc.fast_sac.FastSAC` saves ``fast_update``; any
-    other SAC zip (Stable-Baselines3's own ``SAC``, e.g. the ``sac`` models of older sweeps) is plain SAC.
+    The model-based learners save ``model_loss`` and their policy class tells the learner (``SACWithModel``,
+    ``TD3WithModel``, ...); :class:`~sb3_uduc.fast_sac.FastSAC` saves ``fast_update``; any other SAC zip
+    (Stable-Baselines3's own ``SAC``, e.g. the ``sac`` models of older sweeps) is plain SAC, and TD3, TQC or
+    CrossQ zips are those classes.
 
     :param source: path of the ``.zip`` or its bytes
     :return: ``"module:ClassName"``
@@ -404,8 +498,14 @@ def detect_class(source: str | Path | bytes) -> str:
             data = json.loads(archive.read("data"))
     except (zipfile.BadZipFile, KeyError, json.JSONDecodeError, OSError) as exc:
         raise ValueError(f"not a Stable-Baselines3 model zip: {exc}") from exc
+    from sb3_uduc.learners import learner_of_policy_module
+
+    policy = data.get("policy_class")
+    learner = learner_of_policy_module(policy.get("__module__") if isinstance(policy, dict) else None)
     if "model_loss" in data:
-        return _SWM
+        return _SWM if learner is None or learner.name == "sac" else learner.model_based
+    if learner is not None and learner.name != "sac":
+        return learner.model_free
     return _FAST_SAC if "fast_update" in data else _SB3_SAC
 
 

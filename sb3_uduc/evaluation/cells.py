@@ -295,7 +295,7 @@ def run_train_cell(payload: Mapping[str, Any]) -> dict[str, Any]:
     env_id = str(payload["env_id"])
     randomize = payload.get("randomize") or None
     env = make_train_env(env_id, randomize)
-    model = spec.load_class()(policy, env, seed=int(payload["seed"]), verbose=0, device="cpu", **kwargs)
+    model = spec.make(policy, env, seed=int(payload["seed"]), verbose=0, device="cpu", **kwargs)
     curve = None
     if int(payload.get("train_eval_freq", 0)) > 0:
         curve = TrainingCurveCallback(

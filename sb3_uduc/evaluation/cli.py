@@ -87,7 +87,9 @@ def build_parser() -> argparse.ArgumentParser:
         "--algos",
         nargs="+",
         default=None,
-        help="algorithms: nll l2 fdiv uduc sac sac-utd, and with domain randomization nll-dr uduc-dr sac-dr",
+        help="algorithms: nll l2 fdiv uduc sac sac-utd, and with domain randomization nll-dr uduc-dr sac-dr; "
+        "MBPO on another learner: td3-nll ... td3-uduc, tqc-*, crossq-* (tqc and crossq need the [contrib] "
+        "extra) and the model-free td3 tqc crossq (--list shows them all)",
     )
     what.add_argument(
         "--dr-ranges",
@@ -244,10 +246,18 @@ def _default_out(cfg: Any, fingerprint: dict[str, Any]) -> Path:
     """``results/eval/<task>-<config>-<hash>``; the hash covers the settings and the zoo entry, so a changed
     setting or an edited zoo config starts a new folder, while more seeds or algorithms reuse the folder."""
     from sb3_uduc.envs import get_task
-    from sb3_uduc.evaluation.algorithms import zoo_entry
+    from sb3_uduc.evaluation.algorithms import get_algorithm, zoo_entry
 
     zoo = zoo_entry(fingerprint["env_id"], cfg.zoo_variant) if not cfg.model_path else None
-    blob = json.dumps({"settings": fingerprint, "zoo": zoo}, sort_keys=True, default=str)
+    content: dict[str, Any] = {"settings": fingerprint, "zoo": zoo}
+    learners = sorted({get_algorithm(a).learner for a in cfg.algos} - {"sac"}) if not cfg.model_path else []
+    if (
+        learners
+    ):  # the other learners' zoo files too (absent for SAC-only sweeps: their folders stay the same)
+        content["zoo_learners"] = {
+            name: zoo_entry(fingerprint["env_id"], cfg.zoo_variant, f"{name}_with_model") for name in learners
+        }
+    blob = json.dumps(content, sort_keys=True, default=str)
     digest = hashlib.sha256(blob.encode()).hexdigest()[:8]
     return Path("results") / "eval" / f"{get_task(cfg.task).alias}-{Path(str(cfg.preset)).stem}-{digest}"
 

@@ -1,0 +1,1 @@
+../sb3_uduc/zoo_configs/crossq_with_model.yml
