@@ -24,7 +24,6 @@ A learner class declares its explicit constructor (the base algorithm's argument
 
 from __future__ import annotations
 
-import inspect
 import time
 import warnings
 from collections.abc import Callable, Mapping, Sequence
@@ -42,7 +41,13 @@ from sb3_uduc.callbacks import ModelRolloutCallback, rollout_length
 from sb3_uduc.cpu import resolve_threads, slow_run_warning, torch_threads
 from sb3_uduc.guards import RealTransitionCheck, check_ensemble_finite
 from sb3_uduc.model_based.environment import env_id_of, is_env_like, make_env
-from sb3_uduc.model_based.options import NEUTRAL_KWARGS, ZOO_OPTIONS, UnknownOptionError, passed_arguments
+from sb3_uduc.model_based.options import (
+    NEUTRAL_KWARGS,
+    ZOO_OPTIONS,
+    UnknownOptionError,
+    declared_signature,
+    passed_arguments,
+)
 from sb3_uduc.model_based.persistence import ModelPersistence
 from sb3_uduc.model_env import ModelEnv, PredictionBounds
 
@@ -164,7 +169,7 @@ class ModelBasedMixin(ModelPersistence, RealTransitionCheck, _Base):
         :return: names in signature order (without ``policy``, ``env``, ``_init_setup_model``)
         """
         skip = {"self", "policy", "env", "_init_setup_model", "kwargs", *cls.model_defaults, *ZOO_OPTIONS}
-        return [p for p in inspect.signature(cls.__init__).parameters if p not in skip]
+        return [p for p in declared_signature(cls).parameters if p not in skip]
 
     @classmethod
     def valid_kwargs(cls) -> list[str]:
@@ -173,7 +178,7 @@ class ModelBasedMixin(ModelPersistence, RealTransitionCheck, _Base):
         :return: sorted names
         """
         skip = {"self", "policy", "env", "_init_setup_model", "kwargs"}
-        return sorted(p for p in inspect.signature(cls.__init__).parameters if p not in skip)
+        return sorted(p for p in declared_signature(cls).parameters if p not in skip)
 
     @classmethod
     def check_kwargs(cls, kwargs: Mapping[str, Any]) -> None:

@@ -27,6 +27,7 @@ __all__ = [
     "ZOO_OPTIONS",
     "UnknownOptionError",
     "compose_docstring",
+    "declared_signature",
     "learner_model_defaults",
     "records_passed_arguments",
 ]
@@ -190,7 +191,23 @@ def records_passed_arguments(init: F) -> F:
             if outer:
                 self.__dict__.pop("_passed_arguments", None)
 
+    wrapper._records_passed_arguments = True  # type: ignore[attr-defined]
     return wrapper  # type: ignore[return-value]
+
+
+def declared_signature(cls: type) -> inspect.Signature:
+    """The signature of the nearest ``__init__`` in ``cls``'s MRO decorated with :func:`records_passed_arguments`.
+
+    A subclass that forwards ``*args, **kwargs`` keeps its learner's options this way.
+
+    :param cls: a model-based learner class (or a subclass)
+    :return: the signature
+    """
+    for klass in cls.__mro__:
+        init = vars(klass).get("__init__")
+        if getattr(init, "_records_passed_arguments", False):
+            return inspect.signature(init)
+    return inspect.signature(cls.__init__)  # type: ignore[misc]
 
 
 def _param_lines(name: str, text: str, indent: str) -> list[str]:
