@@ -113,7 +113,7 @@ def test_zoo_defaults_apply_only_when_nothing_but_neutral_arguments_is_passed():
 
     assert Sub("Pendulum-v1", seed=0).zoo_entry == "Pendulum-v1"
     assert "_passed_arguments" not in vars(auto)  # a construction detail, never saved
-    with pytest.raises(KeyError, match="zoo config variant .gpu.* in .*td3_with_model.yml"):
+    with pytest.raises(KeyError, match=r"zoo config variant .gpu.* in .*td3_with_model\.yml"):
         TD3WithModel("Pendulum-v1", zoo_variant="gpu")
 
 

@@ -205,7 +205,7 @@ def declared_signature(cls: type) -> inspect.Signature:
     """
     for klass in cls.__mro__:
         init = vars(klass).get("__init__")
-        if getattr(init, "_records_passed_arguments", False):
+        if init is not None and getattr(init, "_records_passed_arguments", False):
             return inspect.signature(init)
     return inspect.signature(cls.__init__)  # type: ignore[misc]
 
