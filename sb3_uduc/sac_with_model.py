@@ -15,7 +15,6 @@ import pathlib
 from stable_baselines3 import SAC
 
 from sb3_uduc.learners.sac import MODEL_DEFAULTS, SACWithModel
-from sb3_uduc.model_based.core import _POLICY_CHUNK_ROWS
 from sb3_uduc.model_based.environment import env_id_of as _env_id_of
 from sb3_uduc.model_based.environment import is_env_like as _is_env_like
 from sb3_uduc.model_based.environment import make_env as _make_env
@@ -23,6 +22,7 @@ from sb3_uduc.model_based.options import NEUTRAL_KWARGS as _NEUTRAL_KWARGS
 from sb3_uduc.model_based.options import ZOO_OPTIONS as _ZOO_OPTIONS
 from sb3_uduc.model_based.options import UnknownOptionError
 from sb3_uduc.model_based.persistence import check_saved_zip, synthetic_buffer_path
+from sb3_uduc.model_based.rollouts import _POLICY_CHUNK_ROWS
 
 __all__ = ["MODEL_DEFAULTS", "SACWithModel", "UnknownOptionError", "synthetic_buffer_path"]
 

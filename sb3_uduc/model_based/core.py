@@ -4,9 +4,10 @@
 adds, without touching the learner's own update:
 
 * a :class:`~sb3_uduc.dynamics.ProbabilisticEnsemble` and its :class:`~sb3_uduc.dynamics.trainer.EnsembleTrainer`
-  (loss ``nll`` = plain MBPO, ``l2``, ``fdiv`` or ``uduc``), fitted on the REAL replay buffer;
-* a separate synthetic buffer (:class:`~sb3_uduc.buffers.ModelReplayBuffer`) filled by
-  :class:`~sb3_uduc.model_env.ModelEnv` rollouts of the current policy, scheduled by
+  (loss ``nll`` = plain MBPO, ``l2``, ``fdiv`` or ``uduc``), fitted on the REAL replay buffer, and a separate
+  synthetic buffer (:class:`~sb3_uduc.buffers.ModelReplayBuffer`) filled by
+  :class:`~sb3_uduc.model_env.ModelEnv` rollouts of the current policy
+  (:class:`~sb3_uduc.model_based.rollouts.ModelRollouts`), scheduled by
   :class:`~sb3_uduc.callbacks.ModelRolloutCallback` (added to ``learn()`` automatically);
 * mixed sampling: during ``train()`` the learner's ``self.replay_buffer`` is a
   :class:`~sb3_uduc.buffers.MixedReplaySampler` (``real_ratio`` real rows, the rest synthetic) -- every SB3 /
@@ -25,21 +26,18 @@ A learner class declares its explicit constructor (the base algorithm's argument
 from __future__ import annotations
 
 import time
-import warnings
-from collections.abc import Callable, Mapping, Sequence
+from collections.abc import Mapping
 from typing import TYPE_CHECKING, Any, ClassVar, TypeVar
 
-import numpy as np
 import torch as th
-from gymnasium import spaces
 from stable_baselines3.common.callbacks import BaseCallback, CallbackList, ConvertCallback
 from stable_baselines3.common.type_aliases import MaybeCallback
 from stable_baselines3.common.utils import update_learning_rate
 
-from sb3_uduc.buffers import MixedReplaySampler, ModelReplayBuffer, sample_observations
+from sb3_uduc.buffers import MixedReplaySampler, ModelReplayBuffer
 from sb3_uduc.callbacks import ModelRolloutCallback, rollout_length
 from sb3_uduc.cpu import resolve_threads, slow_run_warning, torch_threads
-from sb3_uduc.guards import RealTransitionCheck, check_ensemble_finite
+from sb3_uduc.guards import RealTransitionCheck
 from sb3_uduc.model_based.environment import env_id_of, is_env_like, make_env
 from sb3_uduc.model_based.options import (
     NEUTRAL_KWARGS,
@@ -49,7 +47,8 @@ from sb3_uduc.model_based.options import (
     passed_arguments,
 )
 from sb3_uduc.model_based.persistence import ModelPersistence
-from sb3_uduc.model_env import ModelEnv, PredictionBounds
+from sb3_uduc.model_based.rollouts import ModelRollouts
+from sb3_uduc.model_env import ModelEnv
 
 if TYPE_CHECKING:
     from stable_baselines3.common.off_policy_algorithm import OffPolicyAlgorithm
@@ -62,9 +61,6 @@ __all__ = ["ModelBasedMixin"]
 
 SelfModelBased = TypeVar("SelfModelBased", bound="ModelBasedMixin")
 
-#: Rows per policy forward pass during model rollouts (see ``ModelBasedMixin._policy_fn``).
-_POLICY_CHUNK_ROWS = 16384
-
 
 def _progress_bar_available() -> bool:
     try:
@@ -75,7 +71,7 @@ def _progress_bar_available() -> bool:
     return True
 
 
-class ModelBasedMixin(ModelPersistence, RealTransitionCheck, _Base):
+class ModelBasedMixin(ModelRollouts, ModelPersistence, RealTransitionCheck, _Base):
     """MBPO machinery for an SB3 off-policy algorithm (see the module docstring); first in the bases.
 
     Class attributes a learner sets: :attr:`model_defaults` (its model options and their defaults),
@@ -254,42 +250,7 @@ class ModelBasedMixin(ModelPersistence, RealTransitionCheck, _Base):
     def _setup_model(self) -> None:
         super()._setup_model()
         self._apply_ent_coef_lr()
-        obs_space, act_space = self.observation_space, self.action_space
-        if not (isinstance(obs_space, spaces.Box) and len(obs_space.shape) == 1):
-            raise ValueError(f"{type(self).__name__} needs a flat Box observation space, got {obs_space}")
-        from sb3_uduc.dynamics import ProbabilisticEnsemble
-        from sb3_uduc.dynamics.trainer import EnsembleTrainer
-
-        assert act_space.shape is not None
-        self.ensemble = ProbabilisticEnsemble(
-            int(obs_space.shape[0]),
-            int(act_space.shape[0]),
-            ensemble_size=int(self.ensemble_size),
-            hidden_sizes=tuple(int(h) for h in self.model_hidden),
-            device=self.device,
-            **dict(self.model_kwargs or {}),
-        )
-        trainer_kwargs: dict[str, Any] = {
-            "loss": self.model_loss,
-            "reg_coef": self._resolved_reg_coef(),
-            "uduc_tau": float(self.uduc_tau),
-            "self_regularization": bool(self.self_regularization),
-            "lr": float(self.model_lr),
-            "batch_size": int(self.model_batch_size),
-            "max_epochs": None if self.model_max_epochs is None else int(self.model_max_epochs),
-            "max_steps": None if self.model_max_steps is None else int(self.model_max_steps),
-            "task": self._reg_task(),
-            "seed": None if self.seed is None else int(self.seed) + 1,
-        }
-        if self.target_rho is not None:
-            trainer_kwargs["target_rho"] = float(self.target_rho)
-        trainer_kwargs.update(dict(self.trainer_kwargs or {}))
-        self.trainer = EnsembleTrainer(self.ensemble, **trainer_kwargs)
-        self.synthetic_buffer = ModelReplayBuffer(
-            self._synthetic_capacity(self._current_rollout_length()), obs_space, act_space, device=self.device
-        )
-        self._build_model_env()
-        self._restore_rng_state()
+        self._setup_dynamics()
 
     def _apply_ent_coef_lr(self) -> None:
         """Set the entropy temperature's learning rate to ``ent_coef_lr`` (learners with one)."""
@@ -297,185 +258,6 @@ class ModelBasedMixin(ModelPersistence, RealTransitionCheck, _Base):
         optimizer = getattr(self, "ent_coef_optimizer", None)
         if ent_coef_lr is not None and optimizer is not None:
             update_learning_rate(optimizer, float(ent_coef_lr))
-
-    def _build_model_env(self) -> None:
-        self.model_env = ModelEnv(
-            self.ensemble,
-            self.observation_space,  # type: ignore[arg-type]
-            self.action_space,  # type: ignore[arg-type]
-            termination_fn=self._resolved_termination_fn(),
-            use_target=bool(self.rollout_use_target),
-            deterministic=bool(self.rollout_deterministic),
-            seed=None if self.seed is None else int(self.seed) + 2,
-        )
-
-    def _resolved_termination_fn(self) -> Callable[[Any], Any] | None:
-        if self.termination_fn is None or callable(self.termination_fn):
-            return self.termination_fn  # type: ignore[return-value]
-        if self.env_id is None:
-            warnings.warn(
-                f"{type(self).__name__}: the env has no ID; model rollouts never terminate",
-                UserWarning,
-                stacklevel=3,
-            )
-            return None
-        from sb3_uduc.envs import termination_fn
-
-        return termination_fn(self.env_id)
-
-    def _reg_task(self) -> str | None:
-        if self.env_id is None:
-            return None
-        from sb3_uduc.dynamics.trainer import default_reg_coef
-
-        try:
-            default_reg_coef(self.env_id, self.model_loss)
-        except KeyError:
-            return None
-        return self.env_id
-
-    def _resolved_reg_coef(self) -> float | None:
-        if isinstance(self.reg_coef, Mapping):
-            return float(self.reg_coef[self.model_loss])
-        return None if self.reg_coef is None else float(self.reg_coef)
-
-    def _current_rollout_length(self) -> int:
-        return rollout_length(self.num_timesteps / int(self.epoch_length), list(self.rollout_schedule))
-
-    def _synthetic_capacity(self, length: int) -> int:
-        if self.synthetic_buffer_size is not None:
-            return int(self.synthetic_buffer_size)
-        per_epoch = int(self.rollouts_per_step) * int(self.epoch_length) * int(length)
-        return max(1, int(float(self.retain_epochs) * per_epoch))
-
-    # ------------------------------------------------------------------ model work (called by the callback)
-    def _record(self, values: Mapping[str, float], prefix: str = "model/") -> None:
-        if getattr(self, "_logger", None) is None:
-            return
-        for key, value in values.items():
-            self.logger.record(prefix + key, value)
-
-    def train_model(self) -> dict[str, float]:
-        """Fit the ensemble on the REAL replay buffer (one trainer round; it also moves the target networks).
-
-        :return: the trainer's statistics (``holdout_mse``, ``train_loss``, ``disagreement``, ...)
-        """
-        assert self.replay_buffer is not None and self.trainer is not None
-        check_ensemble_finite(self.ensemble, f"model fit at env step {self.num_timesteps}")
-        t0 = time.perf_counter()
-        stats = self.trainer.fit_buffer(self.replay_buffer)
-        elapsed = time.perf_counter() - t0
-        self.timings["model_train_s"] += elapsed
-        self._n_model_updates += 1
-        stats = {**stats, **self._group_r2()}
-        #: statistics of the last model update (the trainer's plus per-group R^2); read by benchmarks
-        self.last_model_stats = {**stats, "num_timesteps": float(self.num_timesteps)}
-        self._record({**stats, "train_time_s": elapsed, "n_updates": float(self._n_model_updates)})
-        return stats
-
-    def _observation_groups(self) -> dict[str, tuple[int, int]]:
-        """The task's observation groups (dm_control keys -> flat slices); ``{}`` for other envs."""
-        if self._obs_groups is None:
-            groups: dict[str, tuple[int, int]] = {}
-            try:
-                unwrapped = self.env.get_attr("unwrapped", [0])[0] if self.env is not None else None
-                groups = dict(getattr(unwrapped, "observation_groups", None) or {})
-            except Exception:  # pragma: no cover - exotic VecEnvs
-                groups = {}
-            self._obs_groups = groups
-        return self._obs_groups
-
-    def _group_r2(self) -> dict[str, float]:
-        """``holdout_r2_<group>`` (mean over the group's delta-obs dims) and ``holdout_r2_reward``."""
-        r2 = getattr(self.trainer, "last_r2", None)
-        if r2 is None:
-            return {}
-        out = {"holdout_r2_reward": float(r2[-1])}
-        groups = self._observation_groups()
-        if len(groups) > 1:
-            for name, (start, stop) in groups.items():
-                out[f"holdout_r2_{name}"] = float(th.nanmean(r2[start:stop]))
-        return out
-
-    def _rollout_actions(self, obs: th.Tensor) -> th.Tensor:
-        """The policy's actions (scaled to ``[-1, 1]``) on model states: a sample of its exploration policy.
-
-        :param obs: observations (normalized when the env is a ``VecNormalize``)
-        :return: actions
-        """
-        return self.policy._predict(obs, deterministic=False)
-
-    def _policy_fn(self) -> Callable[[th.Tensor], th.Tensor]:
-        vec_norm = self._vec_normalize_env
-
-        def act(obs: th.Tensor) -> th.Tensor:
-            if vec_norm is not None:
-                obs = th.as_tensor(vec_norm.normalize_obs(obs.cpu().numpy()), device=self.device)
-            if len(obs) <= _POLICY_CHUNK_ROWS:
-                return self._rollout_actions(obs)
-            # Chunked: the hidden activations of 100k rows (100 MB per layer) do not fit in cache; measured
-            # on 2 CPU cores, a 2x256 actor on 100k rows takes 0.34-0.72 s in one call, 0.19-0.22 s in chunks.
-            return th.cat([self._rollout_actions(chunk) for chunk in obs.split(_POLICY_CHUNK_ROWS)])
-
-        return act
-
-    @th.no_grad()
-    def rollout_model(self) -> dict[str, float]:
-        """Roll the current policy out in the model from real start states into the synthetic buffer.
-
-        ``rollouts_per_step * model_train_freq`` start states are sampled from the real buffer; the rollout
-        length follows ``rollout_schedule``; the model buffer is resized to the ``retain_epochs`` rule first.
-        Predictions outside the real data's range (``rollout_bound_margin``) are cut like non-finite ones.
-
-        :return: ``rollout_length``, ``rollout_mean_length``, ``num_starts``, ``num_added``, ``nonfinite``,
-            ``rollout_out_of_range``, ``terminated``, ``synthetic_size``, ``rollout_time_s``
-        """
-        assert (
-            self.replay_buffer is not None
-            and self.synthetic_buffer is not None
-            and self.model_env is not None
-        )
-        check_ensemble_finite(self.ensemble, f"model rollout at env step {self.num_timesteps}")
-        t0 = time.perf_counter()
-        self.model_env.set_bounds(self._prediction_bounds())
-        length = self._current_rollout_length()
-        self.synthetic_buffer.resize(self._synthetic_capacity(length))
-        num_starts = int(self.rollouts_per_step) * int(self.model_train_freq)
-        starts = sample_observations(self.replay_buffer, num_starts)
-        self.policy.set_training_mode(False)
-        batch = self.model_env.rollout(self._policy_fn(), starts, length)
-        self.synthetic_buffer.add_batch(batch.obs, batch.next_obs, batch.actions, batch.rewards, batch.dones)
-        elapsed = time.perf_counter() - t0
-        self.timings["rollout_s"] += elapsed
-        stats = {
-            "rollout_length": float(length),
-            "rollout_mean_length": batch.mean_length,
-            "num_starts": float(num_starts),
-            "num_added": float(len(batch)),
-            "nonfinite": float(batch.num_nonfinite),
-            "rollout_out_of_range": float(batch.num_out_of_range),
-            "terminated": float(batch.num_terminated),
-            "synthetic_size": float(self.synthetic_buffer.size()),
-            "rollout_time_s": elapsed,
-        }
-        self.last_model_stats = {**getattr(self, "last_model_stats", {}), **stats}
-        self._record(stats)
-        return stats
-
-    def _prediction_bounds(self) -> PredictionBounds | None:
-        """Bounds of the real buffer's observations, next observations and rewards (``rollout_bound_margin``)."""
-        real = self.replay_buffer
-        if self.rollout_bound_margin is None or real is None or real.size() == 0:
-            return None
-        n = real.buffer_size if real.full else real.pos
-        obs_dim = self.observation_space.shape[0]  # type: ignore[index]
-        parts = [real.observations[:n].reshape(-1, obs_dim)]
-        if real.next_observations is not None:  # None with optimize_memory_usage
-            parts.append(real.next_observations[:n].reshape(-1, obs_dim))
-        observations = np.concatenate(parts)
-        return PredictionBounds.from_data(
-            observations, real.rewards[:n].reshape(-1), float(self.rollout_bound_margin)
-        )
 
     # ------------------------------------------------------------------ learner hooks
     def train(self, gradient_steps: int, batch_size: int = 64) -> None:
@@ -571,32 +353,3 @@ class ModelBasedMixin(ModelPersistence, RealTransitionCheck, _Base):
         except (ZooEntryNotFoundError, FileNotFoundError, ValueError):
             return None
         return f'{type(self).__name__}("{self.env_id}", zoo_variant="cpu") (or --variant cpu on the command line)'
-
-    # attributes set from the model options (see the learner's docstring)
-    if TYPE_CHECKING:
-        model_loss: str
-        ensemble_size: int
-        model_hidden: Sequence[int]
-        model_lr: float
-        model_batch_size: int
-        model_train_freq: int
-        model_max_epochs: int | None
-        model_max_steps: int | None
-        rollouts_per_step: int
-        rollout_schedule: Sequence[float]
-        epoch_length: int
-        real_ratio: float
-        retain_epochs: float
-        synthetic_buffer_size: int | None
-        reg_coef: float | Mapping[str, float] | None
-        uduc_tau: float
-        target_rho: float | None
-        self_regularization: bool
-        rollout_use_target: bool
-        rollout_deterministic: bool
-        rollout_bound_margin: float | None
-        termination_fn: str | Callable[[Any], Any] | None
-        model_kwargs: Mapping[str, Any] | None
-        trainer_kwargs: Mapping[str, Any] | None
-        n_threads: int | str | None
-        n_timesteps: int | None

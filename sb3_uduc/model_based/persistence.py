@@ -121,8 +121,10 @@ class ModelPersistence(_Base):
     env_id: str | None
     _saved_rng_state: dict[str, Any] | None
 
-    def _build_model_env(self) -> None:  # pragma: no cover - defined by ModelBasedMixin
-        raise NotImplementedError
+    if TYPE_CHECKING:
+
+        def _build_model_env(self) -> None:
+            """Defined by :class:`~sb3_uduc.model_based.rollouts.ModelRollouts`."""
 
     # ------------------------------------------------------------------ synthetic buffer
     def save_synthetic_buffer(self, path: str | pathlib.Path | io.BufferedIOBase) -> None:
