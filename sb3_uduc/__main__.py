@@ -8,7 +8,10 @@ from collections.abc import Sequence
 
 #: sub-command -> (module, one-line help). Each module exposes ``main(argv: list[str] | None) -> int``.
 COMMANDS: dict[str, tuple[str, str]] = {
-    "train": ("sb3_uduc.train", "train SACWithModel (or SAC) on a task from a zoo config"),
+    "train": (
+        "sb3_uduc.train",
+        "train a model-based learner (SAC/TD3/TQC/CrossQ + MBPO) or its model-free algorithm from a zoo config",
+    ),
     "eval": ("sb3_uduc.evaluation.cli", "robustness sweep: train on nominal, test on perturbed tasks"),
     "cartpole": ("sb3_uduc.experiments.cartpole", "the cart-pole study (physics ensemble + CEM-MPC)"),
 }

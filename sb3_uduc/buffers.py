@@ -1,4 +1,4 @@
-"""Replay buffers of :class:`sb3_uduc.SACWithModel`: the synthetic (model) buffer and mixed sampling.
+"""Replay buffers of the model-based learners (:mod:`sb3_uduc.model_based`): the synthetic buffer, mixed sampling.
 
 MBPO keeps two datasets (paper Algorithm 1/3): ``D_env`` (real transitions, SB3's own
 ``replay_buffer``) and ``D_model`` (model rollouts). Synthetic data lives in a

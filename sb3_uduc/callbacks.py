@@ -4,8 +4,9 @@ Every ``model_train_freq`` env steps (counted from ``learning_starts``, so with 
 steps 5000, 5250, ...: Algorithm 1's ``i mod F_model == 0``) :class:`ModelRolloutCallback` asks the
 algorithm to (1) train the ensemble on the REAL replay buffer (the trainer also moves the target networks),
 and (2) roll the current policy out in the model and write the synthetic transitions to the separate model
-buffer. Any SB3 off-policy algorithm that implements :class:`SupportsModelRollouts` can use it;
-:class:`sb3_uduc.SACWithModel` adds it to ``learn()`` automatically.
+buffer. Any SB3 off-policy algorithm that implements :class:`SupportsModelRollouts` can use it; the
+model-based learners (:class:`~sb3_uduc.model_based.ModelBasedMixin`: ``SACWithModel``, ``TD3WithModel``,
+``TQCWithModel``, ``CrossQWithModel``) add it to ``learn()`` automatically.
 """
 
 from __future__ import annotations

@@ -3,7 +3,8 @@
 Threads. SAC at SB3's usual size (2x256 MLPs, batch 256) runs many small matrix products; torch's default
 of one intra-op thread per core makes each of them wait for the other threads, and on a busy machine (or when
 two training processes share the cores) that was 5-10x slower than a single thread (BENCHMARKS.md "Threads").
-:class:`~sb3_uduc.SACWithModel` and :class:`~sb3_uduc.FastSAC` therefore take ``n_threads="auto"``: on a CPU
+The model-based learners (:class:`~sb3_uduc.SACWithModel`, ``TD3WithModel``, ...) and
+:class:`~sb3_uduc.FastSAC` therefore take ``n_threads="auto"``: on a CPU
 device ``learn()`` runs with ONE torch thread and restores the caller's setting afterwards
 (:func:`torch_threads`); an int asks for that many threads, ``None`` leaves torch's setting alone. To use
 several cores, run several single-threaded processes (the sweep does).
