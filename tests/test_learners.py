@@ -429,3 +429,18 @@ def test_without_sb3_contrib_its_learners_name_the_extra():
     result = _python(code)
     assert result.returncode == 0, result.stderr
     assert "TQCWithModel needs sb3-contrib (the optional [contrib] extra)" in result.stderr
+
+
+def test_slow_run_warning_names_the_learner_and_its_cpu_entry(monkeypatch):
+    from sb3_uduc import cpu
+    from sb3_uduc.learners.td3 import TD3WithModel
+
+    model = TD3WithModel("UDUC/WalkerStand-v0", buffer_size=1000, learning_starts=10)
+    assert model._cpu_entry_call().startswith('TD3WithModel("UDUC/WalkerStand-v0", zoo_variant="cpu")')
+    monkeypatch.setattr(cpu, "SLOW_RUN_WARNING_S", 0.0)
+    with pytest.warns(
+        UserWarning, match=r"TD3WithModel: on this CPU, learn\(1000\) .* for its TD3 updates alone"
+    ):
+        cpu.slow_run_warning(model, 1000, model._cpu_entry_call())
+    if HAS_CONTRIB:  # TQC's critics return one quantile tensor, not a tuple
+        assert cpu.estimate_update_seconds(_tiny("tqc").policy, 32) > 0

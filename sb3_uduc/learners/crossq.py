@@ -11,6 +11,7 @@ importing this module raises one :class:`ImportError` naming the extra.
 
 from __future__ import annotations
 
+import os
 from collections.abc import Callable, Mapping, Sequence
 from typing import Any, ClassVar
 
@@ -115,7 +116,7 @@ class CrossQWithModel(ModelBasedMixin, CrossQ):
         n_threads: int | str | None = "auto",
         n_timesteps: int | None = None,
         zoo_variant: str | None = "auto",
-        zoo_conf: str | None = None,
+        zoo_conf: str | os.PathLike[str] | None = None,
         _init_setup_model: bool = True,
         **kwargs: Any,
     ) -> None:

@@ -10,6 +10,7 @@ SB3's :class:`~stable_baselines3.SAC` with the model-based wrapper :class:`~sb3_
 
 from __future__ import annotations
 
+import os
 from collections.abc import Callable, Mapping, Sequence
 from typing import Any, ClassVar
 
@@ -124,7 +125,7 @@ class SACWithModel(ModelBasedMixin, SAC):
         n_threads: int | str | None = "auto",
         n_timesteps: int | None = None,
         zoo_variant: str | None = "auto",
-        zoo_conf: str | None = None,
+        zoo_conf: str | os.PathLike[str] | None = None,
         _init_setup_model: bool = True,
         **kwargs: Any,
     ) -> None:

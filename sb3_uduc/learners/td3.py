@@ -12,6 +12,7 @@ one).
 
 from __future__ import annotations
 
+import os
 from collections.abc import Callable, Mapping, Sequence
 from typing import Any, ClassVar
 
@@ -109,7 +110,7 @@ class TD3WithModel(ModelBasedMixin, TD3):
         n_threads: int | str | None = "auto",
         n_timesteps: int | None = None,
         zoo_variant: str | None = "auto",
-        zoo_conf: str | None = None,
+        zoo_conf: str | os.PathLike[str] | None = None,
         _init_setup_model: bool = True,
         **kwargs: Any,
     ) -> None:
