@@ -1,0 +1,355 @@
+"""The model-based wrapper of an SB3 off-policy learner: MBPO (paper Algorithm 1 / Appendix Algorithm 3).
+
+:class:`ModelBasedMixin` goes first in the bases of a learner (``class TD3WithModel(ModelBasedMixin, TD3)``) and
+adds, without touching the learner's own update:
+
+* a :class:`~sb3_uduc.dynamics.ProbabilisticEnsemble` and its :class:`~sb3_uduc.dynamics.trainer.EnsembleTrainer`
+  (loss ``nll`` = plain MBPO, ``l2``, ``fdiv`` or ``uduc``), fitted on the REAL replay buffer, and a separate
+  synthetic buffer (:class:`~sb3_uduc.buffers.ModelReplayBuffer`) filled by
+  :class:`~sb3_uduc.model_env.ModelEnv` rollouts of the current policy
+  (:class:`~sb3_uduc.model_based.rollouts.ModelRollouts`), scheduled by
+  :class:`~sb3_uduc.callbacks.ModelRolloutCallback` (added to ``learn()`` automatically);
+* mixed sampling: during ``train()`` the learner's ``self.replay_buffer`` is a
+  :class:`~sb3_uduc.buffers.MixedReplaySampler` (``real_ratio`` real rows, the rest synthetic) -- every SB3 /
+  sb3-contrib off-policy ``train()`` samples through ``self.replay_buffer.sample(batch_size, env=...)``;
+  everywhere else it is the real buffer, so ``save_replay_buffer`` and the model fit only ever see real data;
+* ``model/*`` and ``time/*`` logging, ``n_threads`` and the slow-run warning (:mod:`sb3_uduc.cpu`), the
+  finiteness guards (:mod:`sb3_uduc.guards`), zoo-config defaults, and save/load of the ensemble and its
+  resume state (:class:`~sb3_uduc.model_based.persistence.ModelPersistence`).
+
+A learner class declares its explicit constructor (the base algorithm's arguments plus the model options of
+:mod:`sb3_uduc.model_based.options`), decorated with
+:func:`~sb3_uduc.model_based.options.records_passed_arguments`, whose body is
+``self._init_model_based(locals(), kwargs)``; see :mod:`sb3_uduc.learners.td3` for a complete one.
+"""
+
+from __future__ import annotations
+
+import time
+from collections.abc import Mapping
+from typing import TYPE_CHECKING, Any, ClassVar, TypeVar
+
+import torch as th
+from stable_baselines3.common.callbacks import BaseCallback, CallbackList, ConvertCallback
+from stable_baselines3.common.type_aliases import MaybeCallback
+from stable_baselines3.common.utils import update_learning_rate
+
+from sb3_uduc.buffers import MixedReplaySampler, ModelReplayBuffer
+from sb3_uduc.callbacks import ModelRolloutCallback, rollout_length
+from sb3_uduc.cpu import resolve_threads, slow_run_warning, torch_threads
+from sb3_uduc.guards import RealTransitionCheck
+from sb3_uduc.model_based.environment import env_id_of, is_env_like, make_env
+from sb3_uduc.model_based.options import (
+    NEUTRAL_KWARGS,
+    ZOO_OPTIONS,
+    UnknownOptionError,
+    declared_signature,
+    passed_arguments,
+)
+from sb3_uduc.model_based.persistence import ModelPersistence
+from sb3_uduc.model_based.rollouts import ModelRollouts
+from sb3_uduc.model_env import ModelEnv
+
+if TYPE_CHECKING:
+    from stable_baselines3.common.off_policy_algorithm import OffPolicyAlgorithm
+
+    _Base = OffPolicyAlgorithm
+else:
+    _Base = object
+
+__all__ = ["ModelBasedMixin"]
+
+SelfModelBased = TypeVar("SelfModelBased", bound="ModelBasedMixin")
+
+
+def _progress_bar_available() -> bool:
+    try:
+        import rich  # noqa: F401
+        import tqdm  # noqa: F401
+    except ImportError:
+        return False
+    return True
+
+
+class ModelBasedMixin(ModelRollouts, ModelPersistence, RealTransitionCheck, _Base):
+    """MBPO machinery for an SB3 off-policy algorithm (see the module docstring); first in the bases.
+
+    Class attributes a learner sets: :attr:`model_defaults` (its model options and their defaults),
+    :attr:`zoo_name` (its zoo YAML ``zoo_configs/<zoo_name>.yml`` and its train-CLI / rl_zoo3 name) and
+    :attr:`update_timing_key` (the ``timings`` / ``time/*`` key of its gradient updates).
+    """
+
+    #: the learner's model options and their defaults (the constructor's keyword arguments beyond the base's)
+    model_defaults: ClassVar[Mapping[str, Any]] = {}
+    #: zoo config ``zoo_configs/<zoo_name>.yml``, train CLI ``--algo`` and rl_zoo3 name
+    zoo_name: ClassVar[str] = ""
+    #: ``timings`` key (and ``time/<key>`` log key) of the learner's own gradient updates
+    update_timing_key: ClassVar[str] = "train_s"
+    #: the learner's name in messages (``"SAC"``: "its SAC updates")
+    learner_label: ClassVar[str] = ""
+
+    ensemble: Any
+    trainer: Any
+    env_id: str | None
+    synthetic_buffer: ModelReplayBuffer | None
+    model_env: ModelEnv | None
+    timings: dict[str, float]
+
+    # ------------------------------------------------------------------ construction
+    def _init_model_based(self, arguments: Mapping[str, Any], extra: Mapping[str, Any]) -> None:
+        """The body of every learner's constructor: validate, apply zoo defaults, build the base and the model.
+
+        :param arguments: ``locals()`` of the constructor (its named arguments)
+        :param extra: its ``**kwargs`` (only unknown names end up there: refused)
+        """
+        from sb3_uduc.hyperparams import validate_hyperparams
+
+        name = type(self).__name__
+        kwargs, named = passed_arguments(self, arguments, extra)
+        policy, env = named["policy"], named["env"]
+        kwargs.pop("policy", None)
+        kwargs.pop("env", None)
+        kwargs = validate_hyperparams(kwargs, f"{name} keyword argument")
+        init_setup_model = bool(kwargs.pop("_init_setup_model", True))
+        if env is None and is_env_like(policy, self.policy_aliases):
+            policy, env = "MlpPolicy", policy
+        if env is None and init_setup_model:
+            raise ValueError(f"{name} needs an environment: {name}(env) or {name}(policy, env)")
+        zoo_variant = kwargs.pop("zoo_variant", "auto")
+        zoo_conf = kwargs.pop("zoo_conf", None)
+        self.check_kwargs(kwargs)
+
+        env_id = env_id_of(env) if env is not None else None
+        zoo = self._zoo_defaults(env_id, kwargs, zoo_variant, zoo_conf) if init_setup_model else {}
+        zoo_policy = zoo.pop("policy", None)
+        if zoo_policy is not None and policy == "MlpPolicy":
+            policy = zoo_policy
+        #: the zoo entry that supplied the defaults (``None``: none); ``learn()`` then shows a progress bar
+        self.zoo_entry: str | None = None
+        if zoo:
+            from sb3_uduc.config import config_key
+
+            self.zoo_entry = config_key(env_id or "", None if zoo_variant == "auto" else zoo_variant)
+        defaults = {k: v for k, v in named.items() if k not in ("policy", "env", "_init_setup_model")}
+        for key in ZOO_OPTIONS:
+            defaults.pop(key, None)
+        params: dict[str, Any] = {**defaults, **zoo, **kwargs}
+        model_params = {k: params.pop(k) for k in self.model_defaults}
+
+        if isinstance(env, str):
+            env = make_env(env)
+        super().__init__(policy, env, _init_setup_model=False, **params)  # type: ignore[call-arg]
+
+        self.env_id = env_id
+        for key, value in model_params.items():
+            setattr(self, key, value)
+        self._check_model_options()
+        self.ensemble = None
+        self.trainer = None
+        self.synthetic_buffer = None
+        self.model_env = None
+        #: schedule state of the rollout callback (env step of the last model update)
+        self._last_model_step = int(self.learning_starts) - int(self.model_train_freq)
+        self._n_model_updates = 0
+        #: cumulative wall time (s) of model training, model rollouts and the learner's updates
+        self.timings = {"model_train_s": 0.0, "rollout_s": 0.0, self.update_timing_key: 0.0}
+        self._saved_rng_state: dict[str, Any] | None = None
+        self._obs_groups: dict[str, tuple[int, int]] | None = None
+        if init_setup_model:
+            self._setup_model()
+
+    @classmethod
+    def base_kwarg_names(cls) -> list[str]:
+        """The base algorithm's keyword arguments that the constructor passes on.
+
+        :return: names in signature order (without ``policy``, ``env``, ``_init_setup_model``)
+        """
+        skip = {"self", "policy", "env", "_init_setup_model", "kwargs", *cls.model_defaults, *ZOO_OPTIONS}
+        return [p for p in declared_signature(cls).parameters if p not in skip]
+
+    @classmethod
+    def valid_kwargs(cls) -> list[str]:
+        """Every keyword argument the constructor accepts (the base algorithm's, the model options, ``zoo_*``).
+
+        :return: sorted names
+        """
+        skip = {"self", "policy", "env", "_init_setup_model", "kwargs"}
+        return sorted(p for p in declared_signature(cls).parameters if p not in skip)
+
+    @classmethod
+    def check_kwargs(cls, kwargs: Mapping[str, Any]) -> None:
+        """Reject unknown keyword arguments with one error that lists the valid ones.
+
+        :param kwargs: keyword arguments to check
+        :raises UnknownOptionError: for any unknown name
+        """
+        valid = cls.valid_kwargs()
+        unknown = sorted(set(kwargs) - set(valid))
+        if unknown:
+            from sb3_uduc.config import describe_unknown
+
+            raise UnknownOptionError(
+                f"{cls.__name__} got unknown option(s) {describe_unknown(unknown, valid)}; "
+                f"valid options: {', '.join(valid)}"
+            )
+
+    @classmethod
+    def _zoo_defaults(
+        cls, env_id: str | None, kwargs: Mapping[str, Any], variant: str | None, conf: Any
+    ) -> dict[str, Any]:
+        from sb3_uduc.config import ZooEntryNotFoundError, load_zoo_config
+
+        if variant is None or env_id is None:
+            if variant not in (None, "auto") and env_id is None:
+                raise ValueError(f"zoo_variant={variant!r} needs an env with an ID (env.spec.id)")
+            return {}
+        if variant == "auto":
+            if set(kwargs) - NEUTRAL_KWARGS:
+                return {}
+            try:
+                return load_zoo_config(env_id, conf=conf, variant=None, algo=cls.zoo_name)
+            except (ZooEntryNotFoundError, FileNotFoundError):
+                return {}
+        return load_zoo_config(env_id, conf=conf, variant=variant, algo=cls.zoo_name)
+
+    def _check_model_options(self) -> None:
+        from sb3_uduc.dynamics.losses import LOSS_NAMES
+
+        if self.model_loss not in LOSS_NAMES:
+            raise ValueError(
+                f"unknown model_loss {self.model_loss!r}; valid choices: {', '.join(LOSS_NAMES)}"
+            )
+        for name in (
+            "ensemble_size",
+            "model_batch_size",
+            "model_train_freq",
+            "rollouts_per_step",
+            "epoch_length",
+        ):
+            value = getattr(self, name)
+            if int(value) != value or value < 1:
+                raise ValueError(f"{name} must be a positive integer, got {value!r}")
+        if not 0.0 <= float(self.real_ratio) <= 1.0:
+            raise ValueError(f"real_ratio must be in [0, 1], got {self.real_ratio!r}")
+        if float(self.retain_epochs) <= 0:
+            raise ValueError(f"retain_epochs must be > 0, got {self.retain_epochs!r}")
+        rollout_length(0, list(self.rollout_schedule))  # validates the schedule
+        if isinstance(self.reg_coef, Mapping) and self.model_loss not in self.reg_coef:
+            raise ValueError(
+                f"reg_coef mapping has no entry for model_loss={self.model_loss!r}; it has: {', '.join(self.reg_coef)}"
+            )
+        if self.rollout_bound_margin is not None and not float(self.rollout_bound_margin) >= 0:
+            raise ValueError(f"rollout_bound_margin must be None or >= 0, got {self.rollout_bound_margin!r}")
+        resolve_threads(self.n_threads, "cpu")  # validates
+        if not (self.termination_fn in ("auto", None) or callable(self.termination_fn)):
+            raise ValueError(
+                f"termination_fn must be 'auto', None or a callable, got {self.termination_fn!r}"
+            )
+
+    # ------------------------------------------------------------------ setup
+    def _setup_model(self) -> None:
+        super()._setup_model()
+        self._apply_ent_coef_lr()
+        self._setup_dynamics()
+
+    def _apply_ent_coef_lr(self) -> None:
+        """Set the entropy temperature's learning rate to ``ent_coef_lr`` (learners with one)."""
+        ent_coef_lr = getattr(self, "ent_coef_lr", None)
+        optimizer = getattr(self, "ent_coef_optimizer", None)
+        if ent_coef_lr is not None and optimizer is not None:
+            update_learning_rate(optimizer, float(ent_coef_lr))
+
+    # ------------------------------------------------------------------ learner hooks
+    def train(self, gradient_steps: int, batch_size: int = 64) -> None:
+        """The learner's own ``train()``, sampling mixed real/synthetic batches (``real_ratio`` real).
+
+        :param gradient_steps: number of gradient steps
+        :param batch_size: batch size of the learner's update
+        """
+        real = self.replay_buffer
+        assert real is not None and self.synthetic_buffer is not None
+        self.replay_buffer = MixedReplaySampler(real, self.synthetic_buffer, float(self.real_ratio))  # type: ignore[assignment]
+        t0 = time.perf_counter()
+        try:
+            self._learner_train(gradient_steps, batch_size)
+        finally:
+            self.replay_buffer = real
+        key = self.update_timing_key
+        self.timings[key] += time.perf_counter() - t0
+        self.logger.record(f"time/{key}", self.timings[key])
+        self.logger.record("time/model_train_s", self.timings["model_train_s"])
+        self.logger.record("time/model_rollout_s", self.timings["rollout_s"])
+
+    def _learner_train(self, gradient_steps: int, batch_size: int) -> None:
+        """The learner's gradient steps (its own ``train()``; SACWithModel may use the fast SAC update).
+
+        :param gradient_steps: number of gradient steps
+        :param batch_size: batch size
+        """
+        super().train(gradient_steps, batch_size)
+
+    def _update_learning_rate(self, optimizers: list[th.optim.Optimizer] | th.optim.Optimizer) -> None:
+        super()._update_learning_rate(optimizers)
+        self._apply_ent_coef_lr()
+
+    def learn(  # type: ignore[override]
+        self: SelfModelBased,
+        total_timesteps: int | None = None,
+        callback: MaybeCallback = None,
+        log_interval: int = 4,
+        tb_log_name: str | None = None,
+        reset_num_timesteps: bool = True,
+        progress_bar: bool | None = None,
+    ) -> SelfModelBased:
+        """Train: SB3's loop plus the :class:`~sb3_uduc.callbacks.ModelRolloutCallback`.
+
+        On a CPU device it runs with ``n_threads`` torch threads (default 1) and, before the first env step,
+        warns once when the run's gradient updates are estimated (from a quick measurement) to take more than
+        an hour (:func:`sb3_uduc.cpu.slow_run_warning`), naming the CPU-sized zoo entry.
+
+        :param total_timesteps: env steps (``None``: ``n_timesteps`` from the zoo config)
+        :param callback: callback(s) of the user (a callback, a list, a function or ``None``)
+        :param log_interval: log every ``log_interval`` episodes
+        :param tb_log_name: tensorboard run name (``None``: the class name)
+        :param reset_num_timesteps: reset the step counter (SB3's meaning)
+        :param progress_bar: show SB3's progress bar (tqdm + rich); ``None`` (default): shown for a model
+            configured from a zoo entry (``zoo_entry``), not otherwise
+        :return: self
+        """
+        if total_timesteps is None:
+            if self.n_timesteps is None:
+                raise ValueError(
+                    "learn() needs total_timesteps: this model has no n_timesteps (it comes from a zoo config entry)"
+                )
+            total_timesteps = int(self.n_timesteps)
+        callbacks: list[BaseCallback] = [ModelRolloutCallback(verbose=self.verbose)]
+        if isinstance(callback, list):
+            callbacks.extend(callback)
+        elif isinstance(callback, BaseCallback):
+            callbacks.append(callback)
+        elif callback is not None:
+            callbacks.append(ConvertCallback(callback))
+        if progress_bar is None:
+            progress_bar = self.zoo_entry is not None and _progress_bar_available()
+        with torch_threads(resolve_threads(self.n_threads, self.device)):
+            slow_run_warning(self, int(total_timesteps), self._cpu_entry_call())
+            return super().learn(  # type: ignore[call-arg]
+                total_timesteps=int(total_timesteps),
+                callback=CallbackList(callbacks),
+                log_interval=log_interval,
+                tb_log_name=tb_log_name or type(self).__name__,
+                reset_num_timesteps=reset_num_timesteps,
+                progress_bar=progress_bar,
+            )
+
+    def _cpu_entry_call(self) -> str | None:
+        """``<Class>("<id>", zoo_variant="cpu")`` when the learner's bundled zoo file has a CPU entry for the env."""
+        if self.env_id is None or (self.zoo_entry or "").endswith("@cpu"):
+            return None
+        from sb3_uduc.config import ZooEntryNotFoundError, raw_zoo_entry
+
+        try:
+            raw_zoo_entry(self.env_id, variant="cpu", algo=self.zoo_name)
+        except (ZooEntryNotFoundError, FileNotFoundError, ValueError):
+            return None
+        return f'{type(self).__name__}("{self.env_id}", zoo_variant="cpu") (or --variant cpu on the command line)'
