@@ -35,8 +35,11 @@ __all__ = [
     "torch_threads",
 ]
 
-#: A CPU run whose SAC updates are estimated to take longer than this (seconds) gets a warning.
-SLOW_RUN_WARNING_S = 3600.0
+#: A CPU run whose SAC updates are estimated to take longer than this (seconds) gets a warning. Three hours:
+#: the estimate is measured in a fraction of a second and, on a machine whose cores other processes share,
+#: came out up to ~3x too high (69 ms per update for the 20k-step CPU entry, whose updates took ~25 ms there),
+#: while a GPU-sized entry on a CPU is estimated at hundreds of hours: the threshold separates the two.
+SLOW_RUN_WARNING_S = 3 * 3600.0
 
 #: Ratio of one SAC update to one forward+backward of the actor plus one of the critics at the same batch size
 #: (the update also runs the target critics, the actor on the next observations and the critics again for the

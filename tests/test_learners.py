@@ -444,3 +444,10 @@ def test_slow_run_warning_names_the_learner_and_its_cpu_entry(monkeypatch):
         cpu.slow_run_warning(model, 1000, model._cpu_entry_call())
     if HAS_CONTRIB:  # TQC's critics return one quantile tensor, not a tuple
         assert cpu.estimate_update_seconds(_tiny("tqc").policy, 32) > 0
+
+
+def test_the_callers_policy_kwargs_are_not_mutated():
+    policy_kwargs = {"net_arch": [16]}
+    _tiny("sac", policy_kwargs=policy_kwargs)
+    assert policy_kwargs == {"net_arch": [16]}  # SB3's SAC adds use_sde to the dict it is given
+    _tiny("td3", policy_kwargs=policy_kwargs)  # the same dict still suits TD3's policy

@@ -134,6 +134,10 @@ class ModelBasedMixin(ModelRollouts, ModelPersistence, RealTransitionCheck, _Bas
         for key in ZOO_OPTIONS:
             defaults.pop(key, None)
         params: dict[str, Any] = {**defaults, **zoo, **kwargs}
+        if isinstance(params.get("policy_kwargs"), Mapping):
+            # SB3 writes into policy_kwargs (``use_sde`` for SAC): never into the caller's dict, which may be
+            # reused for another learner whose policy does not take that key
+            params["policy_kwargs"] = dict(params["policy_kwargs"])
         model_params = {k: params.pop(k) for k in self.model_defaults}
 
         if isinstance(env, str):
@@ -305,7 +309,7 @@ class ModelBasedMixin(ModelRollouts, ModelPersistence, RealTransitionCheck, _Bas
 
         On a CPU device it runs with ``n_threads`` torch threads (default 1) and, before the first env step,
         warns once when the run's gradient updates are estimated (from a quick measurement) to take more than
-        an hour (:func:`sb3_uduc.cpu.slow_run_warning`), naming the CPU-sized zoo entry.
+        three hours (:data:`sb3_uduc.cpu.SLOW_RUN_WARNING_S`, :func:`sb3_uduc.cpu.slow_run_warning`), naming the CPU-sized zoo entry.
 
         :param total_timesteps: env steps (``None``: ``n_timesteps`` from the zoo config)
         :param callback: callback(s) of the user (a callback, a list, a function or ``None``)
