@@ -75,21 +75,32 @@ def report(out: Path, baseline: Path, steps: int, console: Console) -> None:
             "q25": np.percentile(per_seed, 25, axis=0).round(1).tolist(),
             "q75": np.percentile(per_seed, 75, axis=0).round(1).tolist(),
             "holdout_r2_at_end": r2,
+            # rows the rollout bounds cut, summed over the model updates (None: a run from before the guard)
+            "rows_cut": None
+            if any("rollout_out_of_range" not in u for r in group for u in r["model_updates"])
+            else sum(u["rollout_out_of_range"] for r in group for u in r["model_updates"]),
             # the baseline's wall time is that of a longer run: only this benchmark's own runs have one
             "wall_min": [round(r["wall_s"] / 60, 1) for r in group] if name != "base" else None,
         }
     (out / "summary.json").write_text(json.dumps(summary, indent=2))
     lines = [
         f"| setting (one change to the CPU entry, nll) | seeds | return at each evaluation up to {steps}, "
-        "median over seeds | per seed at the end | model R² at the end | wall min |",
-        "| --- | --- | --- | --- | --- | --- |",
+        "median over seeds | per seed at the end | per seed, mean of all evaluations | model R² at the end "
+        "| rows cut by the bounds | wall min |",
+        "| --- | --- | --- | --- | --- | --- | --- | --- |",
     ]
     for name, s in summary.items():
         curve = " / ".join(f"{v:.0f}" for v in s["median"])
         ends = ", ".join(f"{row[-1]:.0f}" for row in s["per_seed"])
         r2 = ", ".join("" if v is None else f"{v:.2f}" for v in s["holdout_r2_at_end"])
         wall = ", ".join(f"{w:.0f}" for w in s["wall_min"]) if s["wall_min"] else "(cut from 20k runs)"
-        lines.append(f"| {name}: {s['change']} | {len(s['seeds'])} | {curve} | {ends} | {r2} | {wall} |")
+        means = ", ".join(f"{np.mean(row):.0f}" for row in s["per_seed"])
+        cut = s["rows_cut"]
+        cut_text = "not logged" if cut is None else f"{cut:.0f}"
+        lines.append(
+            f"| {name}: {s['change']} | {len(s['seeds'])} | {curve} | {ends} | {means} | {r2} | {cut_text} "
+            f"| {wall} |"
+        )
     steps_row = " / ".join(str(t) for t in next(iter(summary.values()))["timesteps"]) if summary else ""
     lines.append(f"\nEvaluations at env steps {steps_row}.")
     (out / "table.md").write_text("\n".join(lines) + "\n")
