@@ -81,8 +81,10 @@ UDUC/HumanoidWalk-v0: &humanoid_paper
 #     R^2 within ~0.02 of the same model trained to convergence on walker_stand data (model_quality.py) at
 #     ~2-5 s per update, a small share of the run; standardized targets (the trainer's default
 #     target_normalization) are what make 200 steps enough.
-#   model_train_freq 250, rollouts_per_step 400, rollout length 1, retain_epochs 1, real_ratio 0.05: MBPO's
-#     and Table 4's values, kept.
+#   real_ratio 0.05, rollout length 1: MBPO's and Table 4's values, kept after measuring alternatives
+#     (benchmarks/mbpo_settings.py, 10k steps, nll): real_ratio 0.2 was no better on either seed, 0.5 better on
+#     one seed of two, rollout length 1 -> 5 worse; none helped on every seed.
+#   model_train_freq 250, rollouts_per_step 400, retain_epochs 1: MBPO's and Table 4's values, kept.
 
 UDUC/WalkerStand-v0@cpu: &walker_cpu
   <<: *walker_paper
