@@ -106,14 +106,6 @@ def check_ensemble_finite(ensemble: th.nn.Module, when: str) -> None:
     )
 
 
-def _vec_env_id(env: Any) -> str | None:
-    try:
-        spec = env.get_attr("spec", [0])[0] if env is not None else None
-    except Exception:  # pragma: no cover - exotic VecEnvs
-        return None
-    return getattr(spec, "id", None)
-
-
 class RealTransitionCheck:
     """Mixin for SB3 off-policy algorithms: :func:`check_real_transition` before every transition is stored.
 
@@ -130,15 +122,13 @@ class RealTransitionCheck:
         dones: np.ndarray,
         infos: list[dict[str, Any]],
     ) -> None:
+        step = int(getattr(self, "num_timesteps", 0))
         try:
-            check_real_transition(
-                int(getattr(self, "num_timesteps", 0)), new_obs, reward, buffer_action, infos
-            )
-        except NonFiniteTransitionError as exc:
-            env_id = getattr(self, "env_id", None) or _vec_env_id(getattr(self, "env", None))
-            if env_id is None:
-                raise
-            raise NonFiniteTransitionError(
-                str(exc).replace("the environment", f"the environment {env_id}", 1)
-            ) from None
+            check_real_transition(step, new_obs, reward, buffer_action, infos)
+        except NonFiniteTransitionError:  # only now look the env's ID up, for the message
+            from sb3_uduc.model_based.environment import env_id_of
+
+            env_id = getattr(self, "env_id", None) or env_id_of(getattr(self, "env", None))
+            check_real_transition(step, new_obs, reward, buffer_action, infos, env_id)
+            raise
         super()._store_transition(replay_buffer, buffer_action, new_obs, reward, dones, infos)  # type: ignore[misc]
