@@ -238,6 +238,23 @@ def test_killed_sweep_resumes_to_identical_files(local_run, tmp_path):
     assert third.n_ran == 0 and third.complete
 
 
+def test_finished_model_is_evaluated_before_the_next_training_cell(tmp_path):
+    """Seed-major training, and a model's evaluations run before the next training cell starts.
+
+    An interrupted sweep therefore keeps whole seeds with their evaluations (not 15 models and no evaluation).
+    """
+    cfg = _tiny(algos=("sac", "sac-utd"), seeds=(0, 1), grid_points=2, timesteps=120)
+    run_sweep(cfg, tmp_path, backend="serial", progress=False)
+    rows = [json.loads(x) for x in (tmp_path / "cells.jsonl").read_text().splitlines()]
+    trains = [(r["seed"], r["algo"]) for r in rows if r["kind"] == "train"]
+    assert trains == [(0, "sac"), (0, "sac-utd"), (1, "sac"), (1, "sac-utd")]
+    for i, r in enumerate(rows):
+        if r["kind"] == "train":  # every model trained before this one is fully evaluated already
+            done = {(x["algo"], x["seed"]) for x in rows[:i] if x["kind"] == "train"}
+            n_eval = sum(1 for x in rows[:i] if x["kind"] == "eval")
+            assert n_eval == len(done) * 2 * 2
+
+
 def test_sigkilled_process_resumes_to_identical_files(local_run, tmp_path):
     """A real ``kill -9`` of the CLI in the middle of the sweep, then a rerun on the same folder."""
     ref, _ = local_run

@@ -34,6 +34,14 @@ class Backend:
             raise ValueError(f"workers must be >= 1, got {workers}")
         self.workers = workers
 
+    @property
+    def capacity(self) -> int | None:
+        """How many cells the driver keeps submitted at once (``None``: all; the backend schedules them).
+
+        :return: the count
+        """
+        return self.workers
+
     def submit(self, tag: str, payload: Mapping[str, Any], model_bytes: Any = None) -> None:
         """Start (or queue) one cell.
 
@@ -154,6 +162,7 @@ class RayBackend(Backend):
 
     def __init__(self, workers: int = 2, address: str | None = None) -> None:
         super().__init__(workers)
+        self._address = address
         try:
             import ray
         except ImportError as exc:
@@ -171,6 +180,11 @@ class RayBackend(Backend):
             ray.init(**init_kwargs)
         self._remote = ray.remote(num_cpus=1, max_retries=0)(run_cell)
         self._refs: dict[Any, str] = {}
+
+    @property
+    def capacity(self) -> int | None:
+        # A cluster's size is Ray's to know: hand it every cell. A local instance has `workers` CPUs.
+        return None if self._address is not None else self.workers
 
     def put_model(self, data: bytes) -> Any:
         return self._ray.put(data)

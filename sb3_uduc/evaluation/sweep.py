@@ -849,6 +849,7 @@ def _run_locked(
     n_ran = 0
     if todo_train or todo_eval:
         engine = make_backend(backend, workers, ray_address)
+        capacity = engine.capacity
         handles: dict[tuple[str, int], Any] = {}  # (algo, seed) -> model handle for remote workers
 
         def model_source(algo: str, seed: int, rel: str) -> tuple[str, Any]:
@@ -892,18 +893,29 @@ def _run_locked(
                 bar_eval = bar.add_task(
                     "evaluation cells", total=len(plan.evals), completed=len(plan.evals) - len(todo_eval)
                 )
-                for key in todo_train:
-                    payload = dict(plan.train[key])
-                    payload.update(
-                        model_path=str(out / payload["model_relpath"]), return_bytes=engine.return_bytes
-                    )
-                    engine.submit(key, payload)
+                # Seed-major training order, so that a sweep stopped early holds whole seeds of every algorithm.
+                order = {k: i for i, k in enumerate(plan.train)}
+                queue_train = sorted(todo_train, key=lambda k: (plan.train[k]["seed"], order[k]))
+                queue_eval: list[str] = []
                 for key in todo_eval:
                     p = plan.evals[key]
-                    if train_done(p["algo"], p["seed"]):
-                        submit_eval(key)
-                    else:
-                        blocked.append(key)
+                    (queue_eval if train_done(p["algo"], p["seed"]) else blocked).append(key)
+
+                def fill() -> None:
+                    # At most `capacity` cells in flight, a ready evaluation before the next training cell:
+                    # a finished model is evaluated at once, so an interrupted sweep keeps complete cells.
+                    while (queue_eval or queue_train) and (capacity is None or engine.pending() < capacity):
+                        if queue_eval:
+                            submit_eval(queue_eval.pop(0))
+                            continue
+                        key = queue_train.pop(0)
+                        payload = dict(plan.train[key])
+                        payload.update(
+                            model_path=str(out / payload["model_relpath"]), return_bytes=engine.return_bytes
+                        )
+                        engine.submit(key, payload)
+
+                fill()
                 while engine.pending():
                     for key, row, error in engine.wait():
                         if error is not None or row is None:
@@ -925,8 +937,7 @@ def _run_locked(
                                 and plan.evals[k]["seed"] == row["seed"]
                             ]
                             blocked = [k for k in blocked if k not in ready]
-                            for k in ready:
-                                submit_eval(k)
+                            queue_eval.extend(ready)
                         else:
                             store.append(row)
                             bar.advance(bar_eval)
@@ -936,6 +947,7 @@ def _run_locked(
                             break
                     if interrupted:
                         break
+                    fill()
         except KeyboardInterrupt:
             interrupted = True
             console.print(f"[yellow]interrupted: rerun with --out {out} to resume[/yellow]")
