@@ -6,7 +6,7 @@ from the same entry of the learner's zoo config (default: the CPU-sized ``UDUC/W
 the entry's agent settings with the model options dropped (:func:`sb3_uduc.learners.make_model_free`; for SAC
 it is :class:`sb3_uduc.FastSAC`, the same fast SAC update SACWithModel runs), so both do the same gradient steps
 and XWithModel additionally trains its ensemble every ``model_train_freq`` steps and rolls out
-``rollouts_per_step * model_train_freq`` model transitions. As in ``benchmarks/sac_overhead.py``, after a
+``rollouts_per_step * model_train_freq`` model transitions. After a
 warm-up of ``learning_starts`` random steps each, the two versions train in alternating chunks of ``--chunk``
 env steps (one model-update period by default; which goes first alternates), so that the machine's speed drift
 falls on both alike; the ratio is reported in total and as the median of the per-chunk ratios, with the
@@ -15,6 +15,7 @@ buffer writes). Results: a rich table and ``<out>/model_based_overhead.json``.
 
     python benchmarks/model_based_overhead.py                       # all learners, some minutes each on a CPU
     python benchmarks/model_based_overhead.py --learners td3 tqc --steps 1500 --learning-starts 500
+    python benchmarks/model_based_overhead.py --learners sac --sb3-update   # SAC: both with SB3's SAC.train()
     python benchmarks/model_based_overhead.py --quick               # smoke test (Pendulum, seconds): no numbers
 """
 
@@ -55,7 +56,16 @@ class _TimedTrain:
 
 
 def _model_free(name: str, policy: Any, env_id: str, kwargs: dict[str, Any], seed: int, threads: int) -> Any:
-    """X built like :func:`sb3_uduc.learners.make_model_free`, with a timed ``train()``."""
+    """X built like :func:`sb3_uduc.learners.make_model_free`, with a timed ``train()``.
+
+    :param name: learner name (:data:`sb3_uduc.learners.LEARNERS`)
+    :param policy: the policy name of the zoo entry
+    :param env_id: the task
+    :param kwargs: the zoo entry's keyword arguments (model options are dropped here)
+    :param seed: the seed
+    :param threads: torch threads
+    :return: the model-free learner
+    """
     from sb3_uduc.envs import make_env
 
     learner = get_learner(name)
@@ -80,11 +90,22 @@ def _model_free(name: str, policy: Any, env_id: str, kwargs: dict[str, Any], see
 
 
 def _make(
-    name: str, env_id: str, variant: str, learning_starts: int, seed: int, threads: int
+    name: str,
+    env_id: str,
+    variant: str,
+    learning_starts: int,
+    seed: int,
+    threads: int,
+    sb3_update: bool = False,
 ) -> tuple[Any, Any]:
-    """``(X, XWithModel)`` from the learner's zoo entry, with the same agent settings and torch threads."""
+    """``(X, XWithModel)`` from the learner's zoo entry, with the same agent settings and torch threads.
+
+    :param sb3_update: SAC only: both with SB3's own ``SAC.train()`` instead of the fast update
+    """
     kwargs, _ = resolve_hyperparams(env_id, None, variant, f"{name}_with_model")
     kwargs["learning_starts"] = learning_starts
+    if sb3_update:
+        kwargs["fast_update"] = False
     policy = kwargs.pop("policy")
     free = _model_free(name, policy, env_id, kwargs, seed, threads)
     cls = get_learner(name).model_based_class()
@@ -101,12 +122,13 @@ def _run_pair(
     seed: int,
     chunk: int,
     threads: int,
+    sb3_update: bool = False,
 ) -> tuple[list[dict[str, Any]], list[float]]:
     """X and XWithModel: a warm-up ``learn(learning_starts)`` each, then the training phase in alternating chunks.
 
     :return: the two rows and the per-chunk time ratios XWithModel / X
     """
-    free, based = _make(name, env_id, variant, learning_starts, seed, threads)
+    free, based = _make(name, env_id, variant, learning_starts, seed, threads, sb3_update)
     models = {"free": free, "based": based}
     warmup, before = {}, {}
     for key, model in models.items():
@@ -160,7 +182,12 @@ def main(argv: list[str] | None = None) -> dict[str, Any]:
     p.add_argument("--learners", nargs="+", default=list(LEARNERS), choices=list(LEARNERS))
     p.add_argument("--env", default="UDUC/WalkerStand-v0")
     p.add_argument("--variant", default="cpu")
-    p.add_argument("--steps", type=int, default=3000, help="env steps per learner")
+    p.add_argument(
+        "--steps",
+        type=int,
+        default=3000,
+        help="env steps per learner, the --learning-starts warm-up included",
+    )
     p.add_argument("--learning-starts", type=int, default=1000)
     p.add_argument("--seed", type=int, default=0)
     p.add_argument("--threads", type=int, default=1)
@@ -177,6 +204,11 @@ def main(argv: list[str] | None = None) -> dict[str, Any]:
         help="tuned: sb3_uduc.tune_malloc() first (as the sb3-uduc command-line tools do); default: glibc's own",
     )
     p.add_argument(
+        "--sb3-update",
+        action="store_true",
+        help="sac only: FastSAC and SACWithModel both with SB3's own SAC.train() (default: the fast update)",
+    )
+    p.add_argument(
         "--quick",
         action="store_true",
         help=f"smoke test: {QUICK['env']}, {QUICK['steps']} steps (the numbers mean nothing; seconds)",
@@ -186,6 +218,13 @@ def main(argv: list[str] | None = None) -> dict[str, Any]:
     if args.quick:
         args.env, args.variant, args.steps = QUICK["env"], QUICK["variant"], QUICK["steps"]
         args.learning_starts, args.chunk = QUICK["learning_starts"], QUICK["chunk"]
+    if args.steps <= args.learning_starts:
+        p.error(
+            f"--steps ({args.steps}) counts the {args.learning_starts} warm-up steps (--learning-starts) too: "
+            "it must be larger, e.g. --steps 3000 --learning-starts 1000 for 2000 timed training steps"
+        )
+    if args.sb3_update and args.learners != ["sac"]:
+        p.error("--sb3-update compares SB3's SAC.train() with the fast update: use it with --learners sac")
     th.set_num_threads(args.threads)
     if args.malloc == "tuned":
         tune_malloc()
@@ -218,6 +257,7 @@ def main(argv: list[str] | None = None) -> dict[str, Any]:
             args.seed,
             args.chunk,
             args.threads,
+            args.sb3_update,
         )
         free, based = rows
         ratio = based["train_phase_s"] / free["train_phase_s"]
@@ -257,6 +297,7 @@ def main(argv: list[str] | None = None) -> dict[str, Any]:
         "seed": args.seed,
         "threads": args.threads,
         "malloc": args.malloc,
+        "sb3_update": bool(args.sb3_update),
         "quick": bool(args.quick),
         "load_avg_1min_at_end": os.getloadavg()[0],
         "chunk": args.chunk,
@@ -265,7 +306,11 @@ def main(argv: list[str] | None = None) -> dict[str, Any]:
     }
     out = Path(args.out)
     out.mkdir(parents=True, exist_ok=True)
-    name = "model_based_overhead_quick.json" if args.quick else "model_based_overhead.json"
+    name = "model_based_overhead"
+    name += "_quick" if args.quick else ""
+    name += "_sb3_update" if args.sb3_update else ""
+    name += "_malloc_default" if args.malloc == "default" else ""
+    name += ".json"
     (out / name).write_text(json.dumps(result, indent=2))
     console.print(f"wrote {out / name}")
     return result
