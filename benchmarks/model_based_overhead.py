@@ -60,7 +60,7 @@ def _model_free(name: str, policy: Any, env_id: str, kwargs: dict[str, Any], see
 
     learner = get_learner(name)
     if name == "sac":
-        from sb3_uduc.fast_sac import FastSAC
+        from sb3_uduc.fast_sac.fast_sac import FastSAC
 
         base: Any = FastSAC
         keep = set(FastSAC.valid_kwargs())

@@ -32,7 +32,7 @@ from rich.console import Console
 from rich.table import Table
 
 from sb3_uduc.allocator import tune_malloc
-from sb3_uduc.fast_sac import FastSAC
+from sb3_uduc.fast_sac.fast_sac import FastSAC
 from sb3_uduc.sac_with_model import SACWithModel
 from sb3_uduc.train import resolve_hyperparams
 

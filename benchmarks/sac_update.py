@@ -36,7 +36,7 @@ from stable_baselines3 import SAC
 from stable_baselines3.common.logger import configure
 
 from sb3_uduc.allocator import tune_malloc
-from sb3_uduc.fast_sac import fast_sac_train
+from sb3_uduc.fast_sac.update import fast_sac_train
 
 
 class RandomBoxEnv(gym.Env):

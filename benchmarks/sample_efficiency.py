@@ -46,7 +46,7 @@ from stable_baselines3.common.callbacks import BaseCallback
 
 from sb3_uduc import tune_malloc
 from sb3_uduc.envs import make_env
-from sb3_uduc.fast_sac import FastSAC
+from sb3_uduc.fast_sac.fast_sac import FastSAC
 from sb3_uduc.sac_with_model import SACWithModel
 from sb3_uduc.train import resolve_hyperparams
 

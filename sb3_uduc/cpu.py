@@ -151,7 +151,7 @@ def slow_run_warning(algo: Any, total_timesteps: int, cpu_entry: str | None = No
     gradient_steps = int(algo.gradient_steps) if int(algo.gradient_steps) > 0 else int(train_freq)
     steps_left = max(0, int(total_timesteps) - max(0, int(algo.learning_starts) - int(algo.num_timesteps)))
     n_updates = steps_left / max(1, int(train_freq)) * gradient_steps
-    from sb3_uduc.fast_sac import supports_fast_update
+    from sb3_uduc.fast_sac.support import supports_fast_update
 
     fast = bool(getattr(algo, "fast_update", False)) and supports_fast_update(algo)[0]
     per_update = estimate_update_seconds(algo.policy, int(algo.batch_size), fast=fast)

@@ -11,7 +11,7 @@ from stable_baselines3.common.callbacks import BaseCallback
 from test_sac_with_model import _tiny
 
 from sb3_uduc import cpu
-from sb3_uduc.fast_sac import FastSAC
+from sb3_uduc.fast_sac.fast_sac import FastSAC
 from sb3_uduc.sac_with_model import SACWithModel
 
 

@@ -134,7 +134,7 @@ def test_old_sb3_sac_zips_and_fastsac_zips_both_load():
     from stable_baselines3 import SAC
 
     from sb3_uduc.envs import make_env
-    from sb3_uduc.fast_sac import FastSAC
+    from sb3_uduc.fast_sac.fast_sac import FastSAC
 
     env = make_env(CARTPOLE)
     blobs = {}

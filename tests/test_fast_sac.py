@@ -16,7 +16,10 @@ from stable_baselines3 import SAC
 from stable_baselines3.common.logger import configure
 from torch import nn
 
-from sb3_uduc.fast_sac import FastSAC, _FusedAdamStep, fast_sac_train, supports_fast_update, use_fused_adam
+from sb3_uduc.fast_sac.adam import FusedAdamStep, use_fused_adam
+from sb3_uduc.fast_sac.fast_sac import FastSAC
+from sb3_uduc.fast_sac.support import supports_fast_update
+from sb3_uduc.fast_sac.update import fast_sac_train
 
 OBS_DIM, ACT_DIM = 24, 6
 
@@ -249,7 +252,7 @@ def test_use_fused_adam_keeps_object_and_state() -> None:
 )
 @pytest.mark.parametrize("decoupled", [False, True], ids=["adam", "adamw-flag"])
 def test_direct_fused_adam_step_is_optimizer_step(adam_kwargs: dict[str, Any], decoupled: bool) -> None:
-    """_FusedAdamStep gives bit for bit what the fused Adam's own step() gives, and defers to it when hooked."""
+    """FusedAdamStep gives bit for bit what the fused Adam's own step() gives, and defers to it when hooked."""
     gen = th.Generator().manual_seed(0)
     params = [th.nn.Parameter(th.randn(5, 3, generator=gen)), th.nn.Parameter(th.randn(3, generator=gen))]
     twins = [th.nn.Parameter(p.detach().clone()) for p in params]
@@ -257,7 +260,7 @@ def test_direct_fused_adam_step_is_optimizer_step(adam_kwargs: dict[str, Any], d
     if decoupled:
         kwargs["decoupled_weight_decay"] = True
     reference, direct = th.optim.Adam(params, **kwargs), th.optim.Adam(twins, **kwargs)
-    stepper = _FusedAdamStep(direct)
+    stepper = FusedAdamStep(direct)
     for i in range(4):
         if i == 2:
             for opt in (reference, direct):
@@ -276,7 +279,7 @@ def test_direct_fused_adam_step_is_optimizer_step(adam_kwargs: dict[str, Any], d
 
     calls: list[int] = []
     direct.register_step_post_hook(lambda *_: calls.append(1))
-    hooked = _FusedAdamStep(direct)
+    hooked = FusedAdamStep(direct)
     hooked.step()
     assert calls == [1] and hooked.groups is None
 

@@ -9,7 +9,7 @@ import torch as th
 from test_model_env import ACT_DIM, ACT_SPACE, OBS_DIM, OBS_SPACE, FakeEnsemble, _zero_policy
 from test_sac_with_model import _tiny
 
-from sb3_uduc.fast_sac import FastSAC
+from sb3_uduc.fast_sac.fast_sac import FastSAC
 from sb3_uduc.guards import NonFiniteModelError, NonFiniteTransitionError, check_real_transition
 from sb3_uduc.model_env import ModelEnv, PredictionBounds
 

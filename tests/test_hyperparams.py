@@ -94,7 +94,7 @@ def test_without_conversion_strings_and_floats_are_refused():
 
 def test_schema_covers_every_constructor_option():
     from sb3_uduc.dynamics.losses import LOSS_NAMES
-    from sb3_uduc.fast_sac import FastSAC
+    from sb3_uduc.fast_sac.fast_sac import FastSAC
     from sb3_uduc.sac_with_model import SACWithModel
 
     assert set(SACWithModel.valid_kwargs()) - set(HYPERPARAMETERS) == {"zoo_variant", "zoo_conf"}
@@ -180,7 +180,7 @@ def test_sac_with_model_converts_numeric_strings_and_still_loads(tmp_path):
 
 def test_fast_sac_refuses_invalid_explicit_arguments():
     from sb3_uduc.envs import make_env
-    from sb3_uduc.fast_sac import FastSAC
+    from sb3_uduc.fast_sac.fast_sac import FastSAC
 
     env = make_env("Pendulum-v1")
     with pytest.raises(HyperparameterError, match=r"FastSAC keyword argument: .*gamma='high'"):

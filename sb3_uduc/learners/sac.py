@@ -21,7 +21,8 @@ from stable_baselines3.common.noise import ActionNoise
 from stable_baselines3.common.type_aliases import GymEnv, Schedule
 from stable_baselines3.sac.policies import SACPolicy
 
-from sb3_uduc.fast_sac import fast_sac_train, use_fast_update
+from sb3_uduc.fast_sac.support import use_fast_update
+from sb3_uduc.fast_sac.update import fast_sac_train
 from sb3_uduc.model_based import ModelBasedMixin, compose_docstring, records_passed_arguments
 from sb3_uduc.model_based.options import ZOO_OPTIONS, learner_model_defaults
 
