@@ -25,7 +25,8 @@ from typing import Any
 
 import yaml
 
-from sb3_uduc.hyperparams import HyperparameterError, validate_hyperparams
+from sb3_uduc.hyperparams.problems import HyperparameterError
+from sb3_uduc.hyperparams.schema import validate_hyperparams
 
 __all__ = [
     "DEFAULT_CONF",

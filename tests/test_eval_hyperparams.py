@@ -23,7 +23,7 @@ from sb3_uduc.evaluation.algorithms import (
 )
 from sb3_uduc.evaluation.cli import build_parser, main
 from sb3_uduc.evaluation.sweep import PRESETS, effective_hyperparams, make_config, make_plan
-from sb3_uduc.hyperparams import HyperparameterError
+from sb3_uduc.hyperparams.problems import HyperparameterError
 
 TINY = ["--config", "tiny", "--backend", "serial", "--no-progress"]
 CARTPOLE = "UDUC/CartpoleBalance-v0"

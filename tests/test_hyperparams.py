@@ -12,7 +12,8 @@ from sb3_uduc.config import (
     list_zoo_entries,
     load_zoo_config,
 )
-from sb3_uduc.hyperparams import HYPERPARAMETERS, HyperparameterError, validate_hyperparams
+from sb3_uduc.hyperparams.problems import HyperparameterError
+from sb3_uduc.hyperparams.schema import HYPERPARAMETERS, validate_hyperparams
 from sb3_uduc.train import build_parser
 from sb3_uduc.train import main as train_main
 

@@ -64,7 +64,7 @@ def test_signature_lists_the_base_arguments_and_the_model_options_with_their_def
 
 @pytest.mark.parametrize("name", ALL)
 def test_every_argument_has_one_param_line_and_a_schema_entry(name):
-    from sb3_uduc.hyperparams import HYPERPARAMETERS
+    from sb3_uduc.hyperparams.schema import HYPERPARAMETERS
 
     cls = _cls(name)
     doc = cls.__doc__

@@ -75,7 +75,7 @@ class FastSAC(RealTransitionCheck, SAC):
         ent_coef_lr: float | None = None,
         n_threads: int | str | None = "auto",
     ) -> None:
-        from sb3_uduc.hyperparams import validate_hyperparams
+        from sb3_uduc.hyperparams.schema import validate_hyperparams
 
         validate_hyperparams(locals(), "FastSAC keyword argument", convert=False)
         self.fast_update = fast_update

@@ -102,7 +102,7 @@ class ModelBasedMixin(ModelRollouts, ModelPersistence, RealTransitionCheck, _Bas
         :param arguments: ``locals()`` of the constructor (its named arguments)
         :param extra: its ``**kwargs`` (only unknown names end up there: refused)
         """
-        from sb3_uduc.hyperparams import validate_hyperparams
+        from sb3_uduc.hyperparams.schema import validate_hyperparams
 
         name = type(self).__name__
         kwargs, named = passed_arguments(self, arguments, extra)
