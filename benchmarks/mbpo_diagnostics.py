@@ -35,7 +35,7 @@ from sample_efficiency import ModelStatsCallback  # benchmarks/ is the script's 
 from sb3_uduc import tune_malloc
 from sb3_uduc.envs import make_env
 from sb3_uduc.sac_with_model import SACWithModel
-from sb3_uduc.train import resolve_hyperparams
+from sb3_uduc.train.settings import resolve_hyperparams
 
 
 def episodes(model: SACWithModel, env_id: str, n: int, seed: int) -> list[dict[str, np.ndarray]]:

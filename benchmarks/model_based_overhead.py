@@ -36,7 +36,7 @@ from rich.table import Table
 
 from sb3_uduc.allocator import tune_malloc
 from sb3_uduc.learners import LEARNERS, get_learner, normal_action_noise
-from sb3_uduc.train import resolve_hyperparams
+from sb3_uduc.train.settings import resolve_hyperparams
 
 #: ``--quick``: a smoke test on the Pendulum entries (tiny nets, 1 gradient step per env step).
 QUICK = {"env": "Pendulum-v1", "variant": "paper", "steps": 300, "learning_starts": 100, "chunk": 100}

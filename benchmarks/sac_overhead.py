@@ -34,7 +34,7 @@ from rich.table import Table
 from sb3_uduc.allocator import tune_malloc
 from sb3_uduc.fast_sac.fast_sac import FastSAC
 from sb3_uduc.sac_with_model import SACWithModel
-from sb3_uduc.train import resolve_hyperparams
+from sb3_uduc.train.settings import resolve_hyperparams
 
 
 class TimedSAC(FastSAC):

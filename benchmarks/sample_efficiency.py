@@ -48,7 +48,7 @@ from sb3_uduc import tune_malloc
 from sb3_uduc.envs import make_env
 from sb3_uduc.fast_sac.fast_sac import FastSAC
 from sb3_uduc.sac_with_model import SACWithModel
-from sb3_uduc.train import resolve_hyperparams
+from sb3_uduc.train.settings import resolve_hyperparams
 
 LEARNERS: tuple[str, ...] = ("sac", "sac-utd", "nll", "uduc")
 LABELS: dict[str, str] = {

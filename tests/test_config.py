@@ -18,8 +18,9 @@ from sb3_uduc.config import (
     raw_zoo_entry,
 )
 from sb3_uduc.sac_with_model import SACWithModel
-from sb3_uduc.train import main as train_main
-from sb3_uduc.train import parse_hyperparams, resolve_hyperparams
+from sb3_uduc.train.arguments import parse_hyperparams
+from sb3_uduc.train.driver import main as train_main
+from sb3_uduc.train.settings import resolve_hyperparams
 
 REPO = Path(__file__).resolve().parents[1]
 

@@ -14,8 +14,8 @@ from sb3_uduc.config import (
 )
 from sb3_uduc.hyperparams.problems import HyperparameterError
 from sb3_uduc.hyperparams.schema import HYPERPARAMETERS, validate_hyperparams
-from sb3_uduc.train import build_parser
-from sb3_uduc.train import main as train_main
+from sb3_uduc.train.arguments import build_parser
+from sb3_uduc.train.driver import main as train_main
 
 # ------------------------------------------------------------------------------------------- validator
 
@@ -224,7 +224,7 @@ def test_train_cli_refuses_bad_options_before_any_env_step(argv, message, tmp_pa
 
 
 def test_train_cli_accepts_quoted_numbers(tmp_path):
-    from sb3_uduc.train import resolve_hyperparams
+    from sb3_uduc.train.settings import resolve_hyperparams
 
     kwargs, _ = resolve_hyperparams(
         "Pendulum-v1", None, None, overrides={"batch_size": "256", "model_lr": "1e-3"}

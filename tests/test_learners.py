@@ -287,7 +287,7 @@ def _train_argv(tmp_path, algo: str, *extra: str) -> list[str]:
 def test_train_cli_trains_every_learner(tmp_path, algo):
     import json
 
-    from sb3_uduc.train import main as train_main
+    from sb3_uduc.train.driver import main as train_main
 
     assert train_main(_train_argv(tmp_path, algo)) == 0
     run = tmp_path / algo / "Pendulum-v1_0"
@@ -302,7 +302,7 @@ def test_train_cli_trains_every_learner(tmp_path, algo):
 
 
 def test_train_cli_refuses_model_options_for_model_free_learners(tmp_path, capsys):
-    from sb3_uduc.train import main as train_main
+    from sb3_uduc.train.driver import main as train_main
 
     assert train_main(["--env", "Pendulum-v1", "--algo", "td3", "--model-loss", "nll"]) == 2
     assert (
@@ -423,7 +423,7 @@ def test_without_sb3_contrib_its_learners_name_the_extra():
         "    assert '[contrib]' in str(exc), exc\n"
         "else:\n"
         "    raise AssertionError('tqc-uduc')\n"
-        "from sb3_uduc.train import main\n"
+        "from sb3_uduc.train.driver import main\n"
         "assert main(['--env', 'Pendulum-v1', '--algo', 'tqc_with_model']) == 2\n"
     )
     result = _python(code)

@@ -98,7 +98,7 @@ def _train_argv(tmp_path, *extra: str) -> list[str]:
 
 
 def test_train_cli_never_overwrites_a_run_and_its_evaluation_is_seeded(tmp_path):
-    from sb3_uduc.train import main as train_main
+    from sb3_uduc.train.driver import main as train_main
 
     assert train_main(_train_argv(tmp_path)) == 0
     assert train_main(_train_argv(tmp_path)) == 0
@@ -115,24 +115,24 @@ def test_train_cli_never_overwrites_a_run_and_its_evaluation_is_seeded(tmp_path)
 
 
 def test_train_cli_resume_continues_from_the_checkpoint(tmp_path, capsys):
-    from sb3_uduc.train import main as train_main
+    from sb3_uduc.train.driver import main as train_main
 
     run = tmp_path / "sac_with_model" / "Pendulum-v1_0"
     # an interrupted run: stop right after the checkpoint at step 150
     with pytest.raises(KeyboardInterrupt):
-        from sb3_uduc import train
+        from sb3_uduc.train.run_folders import RunCheckpoint
 
-        original = train.RunCheckpoint.save
+        original = RunCheckpoint.save
 
         def save_then_stop(self):
             original(self)
             raise KeyboardInterrupt
 
-        train.RunCheckpoint.save = save_then_stop
+        RunCheckpoint.save = save_then_stop
         try:
             train_main(_train_argv(tmp_path))
         finally:
-            train.RunCheckpoint.save = original
+            RunCheckpoint.save = original
     assert json.loads((run / "checkpoint.json").read_text())["num_timesteps"] == 150
     assert not (run / "results.json").exists()
     assert train_main(["--resume", str(run), "--no-progress", "--eval-episodes", "1"]) == 0

@@ -47,7 +47,7 @@ def env_calls(monkeypatch):
 
 
 def test_randomize_trains_on_the_randomized_env_and_evaluates_on_the_nominal_one(tmp_path, env_calls):
-    from sb3_uduc.train import main
+    from sb3_uduc.train.driver import main
 
     assert main(_argv(tmp_path, "--randomize", "narrow")) == 0
     run = tmp_path / "sac_with_model" / "UDUC_CartpoleBalance-v0-dr_0"
@@ -59,7 +59,7 @@ def test_randomize_trains_on_the_randomized_env_and_evaluates_on_the_nominal_one
 
 
 def test_explicit_ranges_and_plain_sac(tmp_path):
-    from sb3_uduc.train import main
+    from sb3_uduc.train.driver import main
 
     assert main(_argv(tmp_path, "--randomize", "length=0.5:2", "mass=0.05:1:log", algo="sac")) == 0
     config = yaml.safe_load((tmp_path / "sac" / "UDUC_CartpoleBalance-v0-dr_0" / "config.yml").read_text())
@@ -67,27 +67,28 @@ def test_explicit_ranges_and_plain_sac(tmp_path):
 
 
 def test_resume_rebuilds_the_same_randomized_env(tmp_path, env_calls, capsys):
-    from sb3_uduc import train
+    from sb3_uduc.train.driver import main
+    from sb3_uduc.train.run_folders import RunCheckpoint
 
     run = tmp_path / "sac_with_model" / "UDUC_CartpoleBalance-v0-dr_0"
-    original = train.RunCheckpoint.save
+    original = RunCheckpoint.save
 
     def save_then_stop(self):
         original(self)
         raise KeyboardInterrupt
 
-    train.RunCheckpoint.save = save_then_stop
+    RunCheckpoint.save = save_then_stop
     try:
         with pytest.raises(KeyboardInterrupt):
-            train.main(_argv(tmp_path, "--randomize", "narrow"))
+            main(_argv(tmp_path, "--randomize", "narrow"))
     finally:
-        train.RunCheckpoint.save = original
+        RunCheckpoint.save = original
     assert json.loads((run / "checkpoint.json").read_text())["num_timesteps"] == 150
     env_calls.clear()
     # --randomize that contradicts the run's ranges is refused; the same ranges (or none) are the run's
-    assert train.main(["--resume", str(run), "--randomize", "wide"]) == 2
+    assert main(["--resume", str(run), "--randomize", "wide"]) == 2
     assert "contradicts the run's ranges" in capsys.readouterr().err
-    assert train.main(["--resume", str(run), "--no-progress", "--eval-episodes", "1"]) == 0
+    assert main(["--resume", str(run), "--no-progress", "--eval-episodes", "1"]) == 0
     assert "resumed at step 150" in capsys.readouterr().out
     assert env_calls == [(CARTPOLE, True), (CARTPOLE, False)]
     results = json.loads((run / "results.json").read_text())
@@ -105,7 +106,7 @@ def test_resume_rebuilds_the_same_randomized_env(tmp_path, env_calls, capsys):
     ],
 )
 def test_bad_randomize_is_one_line_before_anything_is_written(tmp_path, capsys, env, items, message):
-    from sb3_uduc.train import main
+    from sb3_uduc.train.driver import main
 
     argv = ["--env", env, "-n", "10", "--log-folder", str(tmp_path / "logs"), "--randomize", *items]
     if env != "Pendulum-v1":
