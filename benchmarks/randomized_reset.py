@@ -95,7 +95,7 @@ def bench_config(cfg: dict[str, Any], resets: int, warmup: int, seed: int = 0) -
     :return: the row of the results
     """
     from sb3_uduc.envs import make_env
-    from sb3_uduc.envs.randomized import PATCH_CACHE
+    from sb3_uduc.envs.randomized.patch_cache import PATCH_CACHE
 
     PATCH_CACHE.clear()
     t0 = time.perf_counter()
@@ -156,7 +156,7 @@ def bench_memory(env_id: str, randomize: dict[str, Any], n_entries: int) -> dict
     :return: ``{"entries", "nbytes", "bytes_per_entry", "tracemalloc_bytes", "projected_at_maxsize_mb"}``
     """
     from sb3_uduc.envs import make_env
-    from sb3_uduc.envs.randomized import PATCH_CACHE
+    from sb3_uduc.envs.randomized.patch_cache import PATCH_CACHE
 
     env = make_env(env_id, randomize=randomize)
     PATCH_CACHE.clear()

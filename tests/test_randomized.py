@@ -15,13 +15,9 @@ import pytest
 
 import sb3_uduc  # noqa: F401  (registers the UDUC IDs)
 from sb3_uduc.envs import EnvSpecError, OutOfTestRangeWarning, RandomizedEnv, make_env, parse_env_id
-from sb3_uduc.envs.randomized import (
-    DEFAULT_RESOLUTION,
-    ModelPatchCache,
-    RandomRange,
-    model_arrays,
-    model_structs,
-)
+from sb3_uduc.envs.randomized.model_patching import model_arrays, model_structs
+from sb3_uduc.envs.randomized.patch_cache import ModelPatchCache
+from sb3_uduc.envs.randomized.ranges import DEFAULT_RESOLUTION, RandomRange
 
 WALKER_DR = {"thigh_length": (0.15, 0.4), "joint_damping": (1.0, 10.0, "log"), "friction": (0.3, 1.5)}
 
@@ -260,13 +256,13 @@ def test_quantized_geometry_and_continuous_coefficients():
 )
 def test_bad_randomize_raises_one_clear_error_before_mujoco(env_id, randomize, kwargs, match, monkeypatch):
     import sb3_uduc.envs.dmc as dmc
-    import sb3_uduc.envs.randomized as randomized
+    import sb3_uduc.envs.randomized.model_patching as model_patching
 
     def _no_mujoco(*args, **kwargs):
         raise AssertionError("MuJoCo touched before validation")
 
     monkeypatch.setattr(dmc, "build_physics", _no_mujoco)
-    monkeypatch.setattr(randomized, "_compile_small", _no_mujoco)
+    monkeypatch.setattr(model_patching, "_compile_small", _no_mujoco)
     with pytest.raises(EnvSpecError, match=match):
         make_env(env_id, randomize=randomize, **kwargs)
 

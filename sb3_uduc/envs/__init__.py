@@ -37,30 +37,26 @@ from typing import Any
 import gymnasium
 import numpy as np
 
-from sb3_uduc.envs.randomized import RandomizedEnv
-from sb3_uduc.envs.specs import (
+from sb3_uduc.envs.randomized.randomized_env import RandomizedEnv
+from sb3_uduc.envs.specs.env_ids import (
+    all_grid_ids,
+    canonical_value,
+    format_env_id,
+    format_value,
+    is_uduc_id,
+    parse_env_id,
+)
+from sb3_uduc.envs.specs.errors import EnvSpecError, EnvSpecTypeError, OutOfTestRangeWarning, did_you_mean
+from sb3_uduc.envs.specs.task_spec import (
     DEFAULT_RANGE_CONVENTION,
     GRID_SIZE,
     NAMESPACE,
     RANGE_CONVENTIONS,
-    TASK_ALIASES,
-    TASKS,
     VERSION,
-    EnvSpecError,
-    EnvSpecTypeError,
-    OutOfTestRangeWarning,
     ParamSpec,
     TaskSpec,
-    all_grid_ids,
-    canonical_value,
-    did_you_mean,
-    format_env_id,
-    format_value,
-    get_task,
-    is_uduc_id,
-    parse_env_id,
-    suggest_tasks,
 )
+from sb3_uduc.envs.specs.tasks import TASK_ALIASES, TASKS, get_task, suggest_tasks
 
 __all__ = [
     "DEFAULT_RANGE_CONVENTION",

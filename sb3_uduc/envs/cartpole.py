@@ -39,7 +39,8 @@ import numpy as np
 import torch
 from gymnasium import spaces
 
-from sb3_uduc.envs.specs import TASKS, require_real
+from sb3_uduc.envs.specs.errors import require_real
+from sb3_uduc.envs.specs.tasks import TASKS
 
 __all__ = [
     "CART_MASS",

@@ -51,7 +51,9 @@ from gymnasium import spaces  # noqa: E402
 from lxml import etree  # noqa: E402
 from shimmy.dm_control_compatibility import DmControlCompatibilityV0  # noqa: E402
 
-from sb3_uduc.envs.specs import EnvSpecError, TaskSpec, get_task  # noqa: E402
+from sb3_uduc.envs.specs.errors import EnvSpecError  # noqa: E402
+from sb3_uduc.envs.specs.task_spec import TaskSpec  # noqa: E402
+from sb3_uduc.envs.specs.tasks import get_task  # noqa: E402
 
 #: Stock geometry the walker edits refer to.
 WALKER_TORSO_START_Z = 1.3
@@ -177,7 +179,7 @@ def build_physics(
 
 
 def _dmc_tasks() -> list[TaskSpec]:
-    from sb3_uduc.envs.specs import TASKS
+    from sb3_uduc.envs.specs.tasks import TASKS
 
     return [t for t in TASKS.values() if t.domain in _PHYSICS_CLASSES]
 

@@ -528,7 +528,7 @@ def run_study(cfg: StudyConfig, out: Path, console: Any = None) -> dict[str, Any
 
 def _grid(axis: str, n: int) -> np.ndarray:
     try:
-        from sb3_uduc.envs.specs import TASKS
+        from sb3_uduc.envs.specs.tasks import TASKS
 
         return np.asarray(TASKS["CartpoleBalance"].params[axis].test_grid(n), dtype=np.float64)
     except (ImportError, KeyError):  # pragma: no cover - the task suite is always there in a full checkout
