@@ -11,7 +11,8 @@ from test_sac_with_model import _tiny
 
 from sb3_uduc.fast_sac.fast_sac import FastSAC
 from sb3_uduc.guards import NonFiniteModelError, NonFiniteTransitionError, check_real_transition
-from sb3_uduc.model_env import ModelEnv, PredictionBounds
+from sb3_uduc.model_env.bounds import PredictionBounds
+from sb3_uduc.model_env.model_env import ModelEnv
 
 
 class NaNAt(gym.Wrapper):

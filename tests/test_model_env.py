@@ -10,7 +10,7 @@ from gymnasium.utils.env_checker import check_env
 
 from sb3_uduc.buffers import ModelReplayBuffer
 from sb3_uduc.dynamics import ProbabilisticEnsemble
-from sb3_uduc.model_env import ModelEnv
+from sb3_uduc.model_env.model_env import ModelEnv
 
 OBS_DIM, ACT_DIM = 4, 2
 OBS_SPACE = spaces.Box(-np.inf, np.inf, (OBS_DIM,), np.float32)

@@ -48,7 +48,7 @@ from sb3_uduc.model_based.options import (
 )
 from sb3_uduc.model_based.persistence import ModelPersistence
 from sb3_uduc.model_based.rollouts import ModelRollouts
-from sb3_uduc.model_env import ModelEnv
+from sb3_uduc.model_env.model_env import ModelEnv
 
 if TYPE_CHECKING:
     from stable_baselines3.common.off_policy_algorithm import OffPolicyAlgorithm

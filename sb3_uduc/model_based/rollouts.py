@@ -24,7 +24,8 @@ from gymnasium import spaces
 from sb3_uduc.buffers import ModelReplayBuffer, sample_observations
 from sb3_uduc.callbacks import rollout_length
 from sb3_uduc.guards import check_ensemble_finite
-from sb3_uduc.model_env import ModelEnv, PredictionBounds
+from sb3_uduc.model_env.bounds import PredictionBounds
+from sb3_uduc.model_env.model_env import ModelEnv
 
 if TYPE_CHECKING:
     from stable_baselines3.common.off_policy_algorithm import OffPolicyAlgorithm

@@ -1,22 +1,9 @@
-"""A gymnasium environment backed by a learned probabilistic ensemble (MBPO's "model env").
-
-:class:`ModelEnv` steps a whole batch of rollouts with one ensemble forward pass per step
-(:meth:`~sb3_uduc.dynamics.ProbabilisticEnsemble.predict` computes only the chosen member of each row,
-rows grouped by member), picks a random member per row at every step (trajectory sampling, paper
-Section 2), predicts next observation and reward, and ends rows through a termination function and a
-horizon. Rows whose prediction is not finite (NaN/inf) are cut and counted, never returned; so are rows
-whose prediction falls outside optional :class:`PredictionBounds` (the range of the real data with a margin),
-so that a finite but absurd prediction (a reward of 1e38) never reaches SAC's buffer.
-
-Actions: the ensemble is trained on SB3's replay buffer, whose actions are scaled to ``[-1, 1]``; so the
-tensor API (:meth:`ModelEnv.step_tensors`, :meth:`ModelEnv.rollout`) takes SCALED actions, while the
-gymnasium API (:meth:`ModelEnv.step`) takes actions in the env's own units and scales them, like the real env.
-"""
+"""The model env: :class:`ModelEnv`, a batched gymnasium env whose dynamics and reward come from a learned
+ensemble (see :mod:`sb3_uduc.model_env`)."""
 
 from __future__ import annotations
 
 from collections.abc import Callable
-from dataclasses import dataclass
 from typing import Any
 
 import gymnasium as gym
@@ -25,7 +12,10 @@ import torch as th
 from gymnasium import spaces
 from gymnasium.vector.utils import batch_space
 
-__all__ = ["ModelEnv", "PredictionBounds", "RolloutBatch"]
+from sb3_uduc.model_env.bounds import PredictionBounds
+from sb3_uduc.model_env.rollout_batch import RolloutBatch
+
+__all__ = ["ModelEnv", "PolicyFn", "RewardFn", "TerminationFn"]
 
 #: ``fn(next_obs [N, obs_dim]) -> bool [N]`` (numpy or torch in, numpy or torch out).
 TerminationFn = Callable[[Any], Any]
@@ -33,85 +23,6 @@ TerminationFn = Callable[[Any], Any]
 RewardFn = Callable[[Any], Any]
 #: ``fn(obs tensor [N, obs_dim]) -> scaled action tensor [N, act_dim]`` in ``[-1, 1]``.
 PolicyFn = Callable[[th.Tensor], th.Tensor]
-
-
-@dataclass
-class PredictionBounds:
-    """Per-dimension bounds on predicted next observations and rewards; rows outside are cut.
-
-    :param obs_low: ``[obs_dim]`` lowest accepted next observation
-    :param obs_high: ``[obs_dim]`` highest accepted next observation
-    :param reward_low: lowest accepted reward
-    :param reward_high: highest accepted reward
-    """
-
-    obs_low: np.ndarray
-    obs_high: np.ndarray
-    reward_low: float
-    reward_high: float
-
-    @classmethod
-    def from_data(cls, observations: np.ndarray, rewards: np.ndarray, margin: float) -> PredictionBounds:
-        """The range of the data, widened on each side by ``margin`` times its width.
-
-        A dimension whose data is constant gets a width of ``1e-3 * (1 + |value|)``, so that tiny
-        deviations of a constant observation are not cut.
-
-        :param observations: ``[K, obs_dim]`` observed (next) observations
-        :param rewards: ``[K]`` observed rewards
-        :param margin: fraction of the width added below the minimum and above the maximum (>= 0)
-        :return: the bounds
-        """
-        if not margin >= 0.0:
-            raise ValueError(f"the bounds margin must be >= 0, got {margin!r}")
-        obs = np.asarray(observations, dtype=np.float64).reshape(len(observations), -1)
-        rew = np.asarray(rewards, dtype=np.float64).reshape(-1)
-        if len(obs) == 0 or len(rew) == 0:
-            raise ValueError("PredictionBounds.from_data needs at least one row of data")
-
-        def widen(lo: np.ndarray, hi: np.ndarray) -> tuple[np.ndarray, np.ndarray]:
-            width = np.maximum(hi - lo, 1e-3 * (1.0 + np.maximum(np.abs(lo), np.abs(hi))))
-            return lo - margin * width, hi + margin * width
-
-        o_lo, o_hi = widen(obs.min(axis=0), obs.max(axis=0))
-        r_lo, r_hi = widen(np.array([rew.min()]), np.array([rew.max()]))
-        return cls(o_lo.astype(np.float32), o_hi.astype(np.float32), float(r_lo[0]), float(r_hi[0]))
-
-
-@dataclass
-class RolloutBatch:
-    """Valid transitions of a batched model rollout (numpy, ready for ``ModelReplayBuffer.add_batch``).
-
-    :param obs: ``[M, obs_dim]`` observations
-    :param actions: ``[M, act_dim]`` scaled actions
-    :param next_obs: ``[M, obs_dim]`` predicted next observations (all finite)
-    :param rewards: ``[M]`` predicted rewards (all finite)
-    :param dones: ``[M]`` 1.0 where the termination function fired
-    :param num_starts: number of start states
-    :param num_steps: steps actually taken (``<= horizon``; stops early once every row has ended)
-    :param num_nonfinite: rows cut because their prediction was NaN/inf
-    :param num_terminated: rows ended by the termination function
-    :param num_out_of_range: rows cut because their (finite) prediction was outside the bounds
-    """
-
-    obs: np.ndarray
-    actions: np.ndarray
-    next_obs: np.ndarray
-    rewards: np.ndarray
-    dones: np.ndarray
-    num_starts: int
-    num_steps: int
-    num_nonfinite: int
-    num_terminated: int
-    num_out_of_range: int = 0
-
-    def __len__(self) -> int:
-        return len(self.obs)
-
-    @property
-    def mean_length(self) -> float:
-        """Average number of valid steps per start state."""
-        return len(self.obs) / max(self.num_starts, 1)
 
 
 class ModelEnv(gym.Env[np.ndarray, np.ndarray]):
