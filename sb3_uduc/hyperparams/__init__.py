@@ -23,10 +23,11 @@ from __future__ import annotations
 
 from sb3_uduc.hyperparams.problems import HyperparameterError, Problem
 from sb3_uduc.hyperparams.schema import HYPERPARAMETERS, validate_hyperparams
-from sb3_uduc.hyperparams.spec import HyperparameterSpec
+from sb3_uduc.hyperparams.spec import Checker, HyperparameterSpec
 
 __all__ = [
     "HYPERPARAMETERS",
+    "Checker",
     "HyperparameterError",
     "HyperparameterSpec",
     "Problem",

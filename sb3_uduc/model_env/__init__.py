@@ -19,7 +19,7 @@ Modules: :mod:`~sb3_uduc.model_env.bounds` (:class:`PredictionBounds`), :mod:`~s
 from __future__ import annotations
 
 from sb3_uduc.model_env.bounds import PredictionBounds
-from sb3_uduc.model_env.model_env import ModelEnv
+from sb3_uduc.model_env.model_env import ModelEnv, PolicyFn, RewardFn, TerminationFn
 from sb3_uduc.model_env.rollout_batch import RolloutBatch
 
-__all__ = ["ModelEnv", "PredictionBounds", "RolloutBatch"]
+__all__ = ["ModelEnv", "PolicyFn", "PredictionBounds", "RewardFn", "RolloutBatch", "TerminationFn"]
