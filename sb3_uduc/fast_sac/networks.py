@@ -17,7 +17,12 @@ __all__ = ["Layer", "mlp_backward", "mlp_forward", "mlp_layers", "relu_mlp_layer
 
 
 class Layer(NamedTuple):
-    """One ``nn.Linear`` of an MLP, and whether a ReLU follows it."""
+    """One ``nn.Linear`` of an MLP, and whether a ReLU follows it.
+
+    :param weight: the layer's weight
+    :param bias: its bias
+    :param relu: whether an ``nn.ReLU`` follows it
+    """
 
     weight: th.Tensor
     bias: th.Tensor

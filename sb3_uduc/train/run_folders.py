@@ -14,7 +14,7 @@ import yaml
 from stable_baselines3.common.callbacks import BaseCallback
 
 from sb3_uduc.train.arguments import CLI_OWNED, parse_hyperparams
-from sb3_uduc.train.settings import learner_of_algo, make_train_env, randomize_ranges, resolve_hyperparams
+from sb3_uduc.train.settings import build_train_env, learner_of_algo, randomize_ranges, resolve_hyperparams
 
 __all__ = ["CHECKPOINT_BUFFER", "CHECKPOINT_ZIP", "RunCheckpoint", "new_run_dir", "resume_run", "setup_run"]
 
@@ -69,7 +69,7 @@ def setup_run(args: argparse.Namespace) -> tuple[Any, int, Path]:
             sort_keys=False,
         )
     )
-    env = Monitor(make_train_env(args.env, args.dr_ranges), str(run_dir / "monitor.csv"))
+    env = Monitor(build_train_env(args.env, args.dr_ranges), str(run_dir / "monitor.csv"))
     policy = kwargs.pop("policy")
     learner, model_based = learner_of_algo(args.algo)
     common = {"seed": args.seed, "device": args.device, "verbose": args.verbose}
@@ -173,7 +173,7 @@ def resume_run(args: argparse.Namespace) -> tuple[Any, int, Path]:
             " (drop --randomize: the run's config.yml fixes it)"
         )
     env = Monitor(
-        make_train_env(args.env, args.dr_ranges), str(run_dir / "monitor.csv"), override_existing=False
+        build_train_env(args.env, args.dr_ranges), str(run_dir / "monitor.csv"), override_existing=False
     )
     learner, model_based = learner_of_algo(args.algo)
     cls: Any = learner.model_based_class() if model_based else learner.model_free_class()

@@ -8,7 +8,7 @@ from typing import Any
 
 from sb3_uduc.train.arguments import ALGOS
 
-__all__ = ["learner_of_algo", "make_train_env", "randomize_ranges", "resolve_hyperparams"]
+__all__ = ["build_train_env", "learner_of_algo", "randomize_ranges", "resolve_hyperparams"]
 
 
 def learner_of_algo(algo: str) -> tuple[Any, bool]:
@@ -99,7 +99,7 @@ def randomize_ranges(env_id: str, items: Sequence[str] | None) -> dict[str, list
     return resolve_dr_ranges(task, parse_dr_items(items), fixed=fixed, where="--randomize")
 
 
-def make_train_env(env_id: str, dr_ranges: Mapping[str, Sequence[Any]] | None) -> Any:
+def build_train_env(env_id: str, dr_ranges: Mapping[str, Sequence[Any]] | None) -> Any:
     """The training env: ``env_id``, randomized over ``dr_ranges`` when given.
 
     :param env_id: the env ID
