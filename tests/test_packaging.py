@@ -65,5 +65,5 @@ def test_wheel_contains_the_yaml_without_setuptools_warnings(tmp_path):
     names = set(zipfile.ZipFile(wheel).namelist())
     assert "sb3_uduc/zoo_configs/sac_with_model.yml" in names
     assert "sb3_uduc/py.typed" in names
-    assert "sb3_uduc/envs/specs.py" in names
+    assert "sb3_uduc/envs/specs/task_spec.py" in names
     assert not any(n.startswith("tests/") for n in names)
