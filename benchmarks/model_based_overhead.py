@@ -37,7 +37,7 @@ from rich.table import Table
 
 from sb3_uduc.allocator import tune_malloc
 from sb3_uduc.learners import LEARNERS, get_learner, normal_action_noise
-from sb3_uduc.train import resolve_hyperparams
+from sb3_uduc.train.settings import resolve_hyperparams
 
 #: ``--quick``: a smoke test on the Pendulum entries (tiny nets, 1 gradient step per env step).
 QUICK = {"env": "Pendulum-v1", "variant": "paper", "steps": 300, "learning_starts": 100, "chunk": 100}
@@ -70,7 +70,7 @@ def _model_free(name: str, policy: Any, env_id: str, kwargs: dict[str, Any], see
 
     learner = get_learner(name)
     if name == "sac":
-        from sb3_uduc.fast_sac import FastSAC
+        from sb3_uduc.fast_sac.fast_sac import FastSAC
 
         base: Any = FastSAC
         keep = set(FastSAC.valid_kwargs())

@@ -12,9 +12,10 @@ from sb3_uduc.config import (
     list_zoo_entries,
     load_zoo_config,
 )
-from sb3_uduc.hyperparams import HYPERPARAMETERS, HyperparameterError, validate_hyperparams
-from sb3_uduc.train import build_parser
-from sb3_uduc.train import main as train_main
+from sb3_uduc.hyperparams.problems import HyperparameterError
+from sb3_uduc.hyperparams.schema import HYPERPARAMETERS, validate_hyperparams
+from sb3_uduc.train.arguments import build_parser
+from sb3_uduc.train.driver import main as train_main
 
 # ------------------------------------------------------------------------------------------- validator
 
@@ -94,7 +95,7 @@ def test_without_conversion_strings_and_floats_are_refused():
 
 def test_schema_covers_every_constructor_option():
     from sb3_uduc.dynamics.losses import LOSS_NAMES
-    from sb3_uduc.fast_sac import FastSAC
+    from sb3_uduc.fast_sac.fast_sac import FastSAC
     from sb3_uduc.sac_with_model import SACWithModel
 
     assert set(SACWithModel.valid_kwargs()) - set(HYPERPARAMETERS) == {"zoo_variant", "zoo_conf"}
@@ -180,7 +181,7 @@ def test_sac_with_model_converts_numeric_strings_and_still_loads(tmp_path):
 
 def test_fast_sac_refuses_invalid_explicit_arguments():
     from sb3_uduc.envs import make_env
-    from sb3_uduc.fast_sac import FastSAC
+    from sb3_uduc.fast_sac.fast_sac import FastSAC
 
     env = make_env("Pendulum-v1")
     with pytest.raises(HyperparameterError, match=r"FastSAC keyword argument: .*gamma='high'"):
@@ -223,7 +224,7 @@ def test_train_cli_refuses_bad_options_before_any_env_step(argv, message, tmp_pa
 
 
 def test_train_cli_accepts_quoted_numbers(tmp_path):
-    from sb3_uduc.train import resolve_hyperparams
+    from sb3_uduc.train.settings import resolve_hyperparams
 
     kwargs, _ = resolve_hyperparams(
         "Pendulum-v1", None, None, overrides={"batch_size": "256", "model_lr": "1e-3"}

@@ -48,7 +48,7 @@ from sb3_uduc.model_based.options import (
 )
 from sb3_uduc.model_based.persistence import ModelPersistence
 from sb3_uduc.model_based.rollouts import ModelRollouts
-from sb3_uduc.model_env import ModelEnv
+from sb3_uduc.model_env.model_env import ModelEnv
 
 if TYPE_CHECKING:
     from stable_baselines3.common.off_policy_algorithm import OffPolicyAlgorithm
@@ -102,7 +102,7 @@ class ModelBasedMixin(ModelRollouts, ModelPersistence, RealTransitionCheck, _Bas
         :param arguments: ``locals()`` of the constructor (its named arguments)
         :param extra: its ``**kwargs`` (only unknown names end up there: refused)
         """
-        from sb3_uduc.hyperparams import validate_hyperparams
+        from sb3_uduc.hyperparams.schema import validate_hyperparams
 
         name = type(self).__name__
         kwargs, named = passed_arguments(self, arguments, extra)
