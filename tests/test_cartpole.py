@@ -22,7 +22,8 @@ from sb3_uduc.envs.cartpole import (
     cartpole_step,
     cartpole_terminated,
 )
-from sb3_uduc.physics_ensemble import CartpolePhysicsEnsemble, PhysicsEnsembleTrainer
+from sb3_uduc.dynamics.physics_ensemble import CartpolePhysicsEnsemble
+from sb3_uduc.dynamics.physics_trainer import PhysicsEnsembleTrainer
 
 
 # ----------------------------------------------------------------------------------------------- the task

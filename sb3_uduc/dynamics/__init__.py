@@ -1,4 +1,8 @@
-"""Dynamics models: the vectorized probabilistic ensemble, its losses (NLL, L2, FDIV, UDUC) and trainer."""
+"""Dynamics models: the vectorized probabilistic ensemble, its losses (NLL, L2, FDIV, UDUC) and trainer.
+
+The cart-pole study's physics-parameter ensemble lives beside them in
+:mod:`sb3_uduc.dynamics.physics_ensemble` and :mod:`sb3_uduc.dynamics.physics_trainer` (not imported here).
+"""
 
 from __future__ import annotations
 

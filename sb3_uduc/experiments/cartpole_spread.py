@@ -32,7 +32,8 @@ import torch
 
 from sb3_uduc.envs.cartpole import NOMINAL_POLE_LENGTH, NOMINAL_POLE_MASS, CartpoleBalanceEnv
 from sb3_uduc.experiments.cartpole import StudyConfig
-from sb3_uduc.physics_ensemble import CartpolePhysicsEnsemble, PhysicsEnsembleTrainer
+from sb3_uduc.dynamics.physics_ensemble import CartpolePhysicsEnsemble
+from sb3_uduc.dynamics.physics_trainer import PhysicsEnsembleTrainer
 
 __all__ = ["collect_nominal_data", "fit_with_schedule", "main"]
 
