@@ -2,41 +2,27 @@
 
 All ``B`` members are evaluated at once: every layer holds weights shaped ``[B, in, out]`` and is applied with
 one batched matrix multiply (``torch.baddbmm``) over ``[B, N, in]`` activations, so there is no Python loop
-over members. Each member maps normalized ``[obs, action]`` to the mean and log-variance of a diagonal Gaussian
+over members (the layers: :mod:`sb3_uduc.dynamics.vectorized`). Each member maps normalized ``[obs, action]``
+(the normalizer: :mod:`sb3_uduc.dynamics.normalization`) to the mean and log-variance of a diagonal Gaussian
 over ``[next_obs - obs, reward]`` (delta state plus the learned reward).
 """
 
 from __future__ import annotations
 
-import itertools
-import math
 from collections.abc import Sequence
 
-import numpy as np
 import torch
-import torch.nn.functional as F
 from stable_baselines3.common.utils import get_device, polyak_update
 from torch import Tensor, nn
 
-ArrayOrTensor = np.ndarray | Tensor
-
-
-def _as_float_tensor(value: ArrayOrTensor, device: torch.device, name: str) -> Tensor:
-    if isinstance(value, np.ndarray):
-        value = torch.as_tensor(value)
-    if not isinstance(value, Tensor):
-        raise TypeError(f"{name} must be a numpy array or a torch tensor, got {type(value).__name__}")
-    return value.to(device=device, dtype=torch.float32)
-
-
-#: Rows per member per forward pass in :meth:`ProbabilisticEnsemble.predict` (grouped rows are chunked).
-_PREDICT_CHUNK_ROWS = 4096
+from sb3_uduc.dynamics.normalization import ArrayOrTensor, NormalizerMixin, as_float_tensor
+from sb3_uduc.dynamics.vectorized import grouped_forward, member_layers, mlp_forward
 
 #: What the mean of a member predicts besides the reward (``ProbabilisticEnsemble(target=...)``).
 TARGETS: tuple[str, ...] = ("delta", "next_obs")
 
 
-class ProbabilisticEnsemble(nn.Module):
+class ProbabilisticEnsemble(NormalizerMixin, nn.Module):
     """Ensemble of ``B`` Gaussian MLPs over ``[delta obs, reward]``, computed with batched matmuls.
 
     Architecture (Table 4 of the paper): ``len(hidden_sizes)`` hidden layers with ``activation_fn`` (SiLU),
@@ -123,17 +109,11 @@ class ProbabilisticEnsemble(nn.Module):
         except TypeError:
             self.activation_inplace = None
 
-        sizes = [self.in_dim, *self.hidden_sizes, 2 * self.out_dim]
         n_members = self.ensemble_size
-        self.weights = nn.ParameterList()
-        self.biases = nn.ParameterList()
-        for fan_in, fan_out in itertools.pairwise(sizes):
-            weight = torch.empty(n_members, fan_in, fan_out)
-            # MBPO / mbrl-lib initialisation: truncated normal with std 1 / (2 sqrt(fan_in)), zero bias.
-            std = 1.0 / (2.0 * math.sqrt(fan_in))
-            nn.init.trunc_normal_(weight, std=std, a=-2.0 * std, b=2.0 * std)
-            self.weights.append(nn.Parameter(weight))
-            self.biases.append(nn.Parameter(torch.zeros(n_members, 1, fan_out)))
+        # MBPO / mbrl-lib initialisation: truncated normal with std 1 / (2 sqrt(fan_in)), zero bias.
+        self.weights, self.biases = member_layers(
+            [self.in_dim, *self.hidden_sizes, 2 * self.out_dim], n_members
+        )
         self.max_logvar = nn.Parameter(torch.full((n_members, 1, self.out_dim), float(init_max_logvar)))
         self.min_logvar = nn.Parameter(torch.full((n_members, 1, self.out_dim), float(init_min_logvar)))
 
@@ -145,10 +125,7 @@ class ProbabilisticEnsemble(nn.Module):
             self.register_buffer("target_" + name, param.detach().clone())
             self._target_names.append("target_" + name)
 
-        self.register_buffer("input_mean", torch.zeros(self.in_dim))
-        self.register_buffer("input_std", torch.ones(self.in_dim))
-        self.register_buffer("output_mean", torch.zeros(self.out_dim))
-        self.register_buffer("output_std", torch.ones(self.out_dim))
+        self._register_normalizer()
         self.register_buffer("elite_mask", torch.ones(n_members, dtype=torch.bool))
         self.to(get_device(device))
 
@@ -203,91 +180,6 @@ class ProbabilisticEnsemble(nn.Module):
         mask[idx.to(self.device)] = True
         self.elite_mask.copy_(mask)
 
-    # ------------------------------------------------------------------ normalizer
-    @torch.no_grad()
-    def fit_normalizer(self, obs: ArrayOrTensor, actions: ArrayOrTensor) -> None:
-        """Set the input normalizer from data: per-dimension mean and std of ``[obs, action]``.
-
-        The std is floored at ``min_std`` (a constant input dimension would otherwise divide by zero).
-
-        :param obs: observations ``[N, obs_dim]``.
-        :param actions: actions ``[N, act_dim]``.
-        """
-        inputs = self._raw_inputs(obs, actions)
-        if inputs.shape[0] < 2:
-            raise ValueError(f"fit_normalizer needs at least 2 rows, got {inputs.shape[0]}")
-        self.input_mean.copy_(inputs.mean(dim=0))
-        self.input_std.copy_(inputs.std(dim=0).clamp_min(self.min_std))
-
-    def _raw_inputs(self, obs: ArrayOrTensor, actions: ArrayOrTensor) -> Tensor:
-        obs_t = _as_float_tensor(obs, self.device, "obs")
-        act_t = _as_float_tensor(actions, self.device, "actions")
-        if obs_t.dim() != 2 or obs_t.shape[1] != self.obs_dim:
-            raise ValueError(f"obs must be [N, obs_dim={self.obs_dim}], got shape {tuple(obs_t.shape)}")
-        if act_t.dim() != 2 or act_t.shape[1] != self.act_dim or act_t.shape[0] != obs_t.shape[0]:
-            raise ValueError(
-                f"actions must be [N={obs_t.shape[0]}, act_dim={self.act_dim}], got shape {tuple(act_t.shape)}"
-            )
-        return torch.cat([obs_t, act_t], dim=-1)
-
-    def normalize_inputs(self, obs: ArrayOrTensor, actions: ArrayOrTensor) -> Tensor:
-        """Concatenate and normalize ``[obs, action]``.
-
-        :param obs: observations ``[N, obs_dim]``.
-        :param actions: actions ``[N, act_dim]``.
-        :return: normalized inputs ``[N, obs_dim + act_dim]``.
-        """
-        return (self._raw_inputs(obs, actions) - self.input_mean) / self.input_std
-
-    def targets(self, obs: Tensor, next_obs: Tensor, rewards: Tensor) -> Tensor:
-        """Regression targets in original units: ``[next_obs - obs, reward]`` or ``[next_obs, reward]``.
-
-        :param obs: observations ``[N, obs_dim]``.
-        :param next_obs: next observations ``[N, obs_dim]``.
-        :param rewards: rewards ``[N]``.
-        :return: ``[N, obs_dim + 1]``.
-        """
-        first = next_obs - obs if self.target == "delta" else next_obs
-        return torch.cat([first, rewards.reshape(-1, 1)], dim=-1)
-
-    @torch.no_grad()
-    def fit_output_normalizer(self, targets: Tensor | None) -> None:
-        """Standardize the outputs with the per-dimension mean and std of ``targets`` (``None``: identity).
-
-        :param targets: targets in original units ``[N, obs_dim + 1]`` (see :meth:`targets`), or ``None``.
-        """
-        if targets is None:
-            self.output_mean.zero_()
-            self.output_std.fill_(1.0)
-            return
-        if targets.dim() != 2 or targets.shape[1] != self.out_dim or targets.shape[0] < 2:
-            raise ValueError(f"targets must be [N >= 2, {self.out_dim}], got shape {tuple(targets.shape)}")
-        self.output_mean.copy_(targets.mean(dim=0))
-        self.output_std.copy_(targets.std(dim=0).clamp_min(self.min_std))
-
-    def normalize_targets(self, targets: Tensor) -> Tensor:
-        """Original-unit targets -> the standardized units :meth:`forward` predicts.
-
-        :param targets: ``[..., obs_dim + 1]``.
-        :return: same shape.
-        """
-        return (targets - self.output_mean) / self.output_std
-
-    def denormalize(self, mean: Tensor, logvar: Tensor) -> tuple[Tensor, Tensor]:
-        """Standardized ``(mean, logvar)`` from :meth:`forward` -> original units.
-
-        :param mean: ``[..., obs_dim + 1]``.
-        :param logvar: same shape.
-        :return: ``(mean, logvar)`` in original units.
-        """
-        return mean * self.output_std + self.output_mean, logvar + 2.0 * torch.log(self.output_std)
-
-    def _load_from_state_dict(self, state_dict: dict, prefix: str, *args: object, **kwargs: object) -> None:  # type: ignore[override]
-        # State dicts saved before output standardization existed carry no output normalizer: identity.
-        for name, default in (("output_mean", 0.0), ("output_std", 1.0)):
-            state_dict.setdefault(prefix + name, torch.full((self.out_dim,), default, device=self.device))
-        super()._load_from_state_dict(state_dict, prefix, *args, **kwargs)  # type: ignore[arg-type]
-
     # ------------------------------------------------------------------ forward
     def _layer_tensors(self, use_target: bool) -> tuple[list[Tensor], list[Tensor], Tensor, Tensor]:
         if not use_target:
@@ -299,22 +191,10 @@ class ProbabilisticEnsemble(nn.Module):
     def _mlp(
         self, x: Tensor, weights: list[Tensor], biases: list[Tensor], max_logvar: Tensor, min_logvar: Tensor
     ) -> tuple[Tensor, Tensor]:
-        n_members = weights[0].shape[0]
-        if x.dim() == 2:
-            # Shared rows: the first layer broadcasts one [N, in] input to every member.
-            h = torch.matmul(x, weights[0]) + biases[0]
-        else:
-            h = torch.baddbmm(biases[0], x, weights[0])
         activation = self.activation
         if self.activation_inplace is not None and not torch.is_grad_enabled():
             activation = self.activation_inplace
-        for weight, bias in zip(weights[1:], biases[1:], strict=True):
-            h = torch.baddbmm(bias, activation(h), weight)
-        assert h.shape[0] == n_members
-        mean, raw_logvar = h.split(self.out_dim, dim=-1)
-        logvar = max_logvar - F.softplus(max_logvar - raw_logvar)
-        logvar = min_logvar + F.softplus(logvar - min_logvar)
-        return mean, logvar
+        return mlp_forward(x, weights, biases, max_logvar, min_logvar, activation)
 
     def forward(self, x: Tensor, use_target: bool = False) -> tuple[Tensor, Tensor]:
         """Mean and log-variance of every member for normalized inputs.
@@ -357,44 +237,8 @@ class ProbabilisticEnsemble(nn.Module):
         return self.denormalize(*self.forward(self.normalize_inputs(obs, actions), use_target=use_target))
 
     def _grouped_forward(self, x: Tensor, member_idx: Tensor, use_target: bool) -> tuple[Tensor, Tensor]:
-        """Evaluate row ``n`` with member ``member_idx[n]`` only (rows grouped by member, padded, one bmm)."""
-        n_rows = x.shape[0]
-        counts = torch.bincount(member_idx, minlength=self.ensemble_size)
-        present = torch.nonzero(counts, as_tuple=False).flatten()
-        weights, biases, max_lv, min_lv = self._layer_tensors(use_target)
-        if present.numel() < self.ensemble_size:
-            # Compact to the members actually used (e.g. elites only): gather their weights.
-            weights = [w.index_select(0, present) for w in weights]
-            biases = [b.index_select(0, present) for b in biases]
-            max_lv, min_lv = max_lv.index_select(0, present), min_lv.index_select(0, present)
-            slot = torch.full((self.ensemble_size,), -1, dtype=torch.long, device=x.device)
-            slot[present] = torch.arange(present.numel(), device=x.device)
-            group = slot[member_idx]
-            counts = counts.index_select(0, present)
-        else:
-            group = member_idx
-        order = torch.argsort(group, stable=True)
-        sorted_group = group[order]
-        starts = torch.cumsum(counts, dim=0) - counts
-        position = torch.arange(n_rows, device=x.device) - starts[sorted_group]
-        max_count = int(counts.max())
-        padded = x.new_zeros(present.numel(), max_count, x.shape[1])
-        padded[sorted_group, position] = x.index_select(0, order)
-        if max_count <= _PREDICT_CHUNK_ROWS:
-            mean_p, logvar_p = self._mlp(padded, weights, biases, max_lv, min_lv)
-        else:
-            # Row chunks keep the [B, chunk, 200] activations in cache: on 2 CPU cores, 100k rows at B = 5 take
-            # ~0.45 s in chunks of 4096 against ~0.6 s in one pass.
-            parts = [
-                self._mlp(p, weights, biases, max_lv, min_lv) for p in padded.split(_PREDICT_CHUNK_ROWS, 1)
-            ]
-            mean_p = torch.cat([m for m, _ in parts], dim=1)
-            logvar_p = torch.cat([lv for _, lv in parts], dim=1)
-        mean = torch.empty(n_rows, self.out_dim, device=x.device, dtype=x.dtype)
-        logvar = torch.empty_like(mean)
-        mean[order] = mean_p[sorted_group, position]
-        logvar[order] = logvar_p[sorted_group, position]
-        return mean, logvar
+        """Row ``n`` with member ``member_idx[n]`` only (:func:`~sb3_uduc.dynamics.vectorized.grouped_forward`)."""
+        return grouped_forward(x, member_idx, *self._layer_tensors(use_target), forward=self._mlp)
 
     @torch.no_grad()
     def predict(
@@ -448,7 +292,7 @@ class ProbabilisticEnsemble(nn.Module):
         out = torch.addcmul(self.output_mean, out, self.output_std)  # standardized -> original units
         if self.target == "next_obs":
             return out[:, : self.obs_dim].contiguous(), out[:, self.obs_dim]
-        obs_t = _as_float_tensor(obs, self.device, "obs")
+        obs_t = as_float_tensor(obs, self.device, "obs")
         return obs_t + out[:, : self.obs_dim], out[:, self.obs_dim]
 
     # ------------------------------------------------------------------ targets
