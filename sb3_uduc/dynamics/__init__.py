@@ -8,13 +8,8 @@ from __future__ import annotations
 
 from sb3_uduc.dynamics.ensemble import ProbabilisticEnsemble
 from sb3_uduc.dynamics.losses import LOSS_NAMES, fdiv_regularizer, gaussian_nll, l2_penalty, uduc_loss
-from sb3_uduc.dynamics.trainer import (
-    DEFAULT_REG_COEF,
-    FALLBACK_REG_COEF,
-    EnsembleTrainer,
-    NonFiniteLossError,
-    default_reg_coef,
-)
+from sb3_uduc.dynamics.reg_coef import DEFAULT_REG_COEF, FALLBACK_REG_COEF, default_reg_coef
+from sb3_uduc.dynamics.trainer import EnsembleTrainer, NonFiniteLossError
 
 __all__ = [
     "DEFAULT_REG_COEF",

@@ -154,7 +154,7 @@ class ModelRollouts(_Base):
     def _reg_task(self) -> str | None:
         if self.env_id is None:
             return None
-        from sb3_uduc.dynamics.trainer import default_reg_coef
+        from sb3_uduc.dynamics.reg_coef import default_reg_coef
 
         try:
             default_reg_coef(self.env_id, self.model_loss)
