@@ -13,7 +13,7 @@ COMMANDS: dict[str, tuple[str, str]] = {
         "train a model-based learner (SAC/TD3/TQC/CrossQ + MBPO) or its model-free algorithm from a zoo config",
     ),
     "eval": ("sb3_uduc.evaluation.cli", "robustness sweep: train on nominal, test on perturbed tasks"),
-    "cartpole": ("sb3_uduc.experiments.cartpole", "the cart-pole study (physics ensemble + CEM-MPC)"),
+    "cartpole": ("sb3_uduc.experiments.cartpole.cli", "the cart-pole study (physics ensemble + CEM-MPC)"),
 }
 
 

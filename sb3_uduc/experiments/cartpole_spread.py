@@ -30,10 +30,10 @@ from typing import Any
 import numpy as np
 import torch
 
-from sb3_uduc.envs.cartpole import NOMINAL_POLE_LENGTH, NOMINAL_POLE_MASS, CartpoleBalanceEnv
-from sb3_uduc.experiments.cartpole import StudyConfig
 from sb3_uduc.dynamics.physics_ensemble import CartpolePhysicsEnsemble
 from sb3_uduc.dynamics.physics_trainer import PhysicsEnsembleTrainer
+from sb3_uduc.envs.cartpole import NOMINAL_POLE_LENGTH, NOMINAL_POLE_MASS, CartpoleBalanceEnv
+from sb3_uduc.experiments.cartpole.config import StudyConfig
 
 __all__ = ["collect_nominal_data", "fit_with_schedule", "main"]
 

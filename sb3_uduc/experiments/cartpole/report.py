@@ -1,0 +1,223 @@
+"""The cart-pole study's report: the CSVs, the summary (Robust-AUC per method, learned parameters) and its table."""
+
+from __future__ import annotations
+
+import csv
+from collections.abc import Iterable
+from pathlib import Path
+from typing import Any
+
+import numpy as np
+
+from sb3_uduc.experiments.cartpole.config import AXES, TEST_RANGES, ModelSpec, StudyConfig
+from sb3_uduc.experiments.cartpole.evaluation import auc_stats, mismatch_map
+from sb3_uduc.experiments.cartpole.figures import plot_figures
+
+__all__ = ["collect_rewards", "print_summary", "write_outputs"]
+
+
+def _write_csv(path: Path, rows: Iterable[dict[str, Any]]) -> None:
+    rows = list(rows)
+    if not rows:
+        return
+    fields: list[str] = []
+    for row in rows:
+        fields.extend(k for k in row if k not in fields)
+    with path.open("w", newline="") as fh:
+        writer = csv.DictWriter(fh, fieldnames=fields)
+        writer.writeheader()
+        for row in rows:
+            writer.writerow({k: (f"{v:.6g}" if isinstance(v, float) else v) for k, v in row.items()})
+
+
+def collect_rewards(
+    results: list[tuple[Any, Any]],
+) -> dict[tuple[ModelSpec, str], dict[float, dict[int, list[float]]]]:
+    """Evaluation job results as a table: (spec, axis) -> value -> seed -> episode rewards.
+
+    :param results: ``(job, rewards)`` pairs of the evaluation jobs
+    :return: the nested table
+    """
+    table: dict[tuple[ModelSpec, str], dict[float, dict[int, list[float]]]] = {}
+    for job, rewards in results:
+        _, spec, _, seed, _, axis, value, _ = job
+        table.setdefault((spec, axis), {}).setdefault(float(value), {})[seed] = rewards
+    return table
+
+
+def _spread(params: np.ndarray) -> dict[str, float]:
+    return {
+        "mass_min": float(params[:, 0].min()),
+        "mass_max": float(params[:, 0].max()),
+        "length_min": float(params[:, 1].min()),
+        "length_max": float(params[:, 1].max()),
+        "log_mass_std": float(np.log(params[:, 0]).std()),
+        "log_length_std": float(np.log(params[:, 1]).std()),
+    }
+
+
+def write_outputs(
+    cfg: StudyConfig,
+    out: Path,
+    main_specs: list[ModelSpec],
+    abl: dict[str, list[tuple[float, ModelSpec]]],
+    models: dict[tuple[ModelSpec, int], np.ndarray],
+    train_results: list[dict[str, Any]],
+    eval_results: list[tuple[Any, Any]],
+    abl_results: list[tuple[Any, Any]],
+) -> dict[str, Any]:
+    """Write every CSV and figure of the study into ``out`` and summarize the results.
+
+    :param cfg: study configuration
+    :param out: output folder (exists)
+    :param main_specs: the main comparison's models (one per method)
+    :param abl: ablation name -> ``(setting, spec)`` pairs
+    :param models: ``(spec, seed)`` -> ``[B, 2]`` members' ``(pole_mass, pole_length)``
+    :param train_results: :func:`~sb3_uduc.experiments.cartpole.training.train_model` results
+    :param eval_results: ``(job, rewards)`` of the main comparison's evaluation jobs
+    :param abl_results: ``(job, rewards)`` of the ablations' evaluation jobs
+    :return: the summary: ``learned_params`` and ``robust_auc`` per method, ``ablations`` per ablation
+    """
+    summary: dict[str, Any] = {"learned_params": {}, "robust_auc": {}, "ablations": {}}
+    # 1. learned parameters + mismatch heat map
+    rows = []
+    for (spec, seed), params in sorted(models.items(), key=lambda kv: (kv[0][0].key, kv[0][1])):
+        for b, (mass, length) in enumerate(params):
+            rows.append(
+                {
+                    "model": spec.key,
+                    "method": spec.method,
+                    "seed": seed,
+                    "member": b,
+                    "pole_mass": mass,
+                    "pole_length": length,
+                }
+            )
+    _write_csv(out / "learned_params.csv", rows)
+    for spec in main_specs:
+        stats = [_spread(models[(spec, s)]) for s in cfg.seeds]
+        summary["learned_params"][spec.method] = {
+            k: float(np.mean([st[k] for st in stats])) for k in stats[0]
+        } | {"mass_max_over_seeds": max(st["mass_max"] for st in stats)}
+    _write_csv(out / "training_log.csv", (row for res in train_results for row in res["log"]))
+    _write_csv(
+        out / "training_returns.csv",
+        (
+            {
+                "model": r["spec"].key,
+                "seed": r["seed"],
+                "episode": i,
+                "return": ret,
+                "train_seconds": r["seconds"],
+            }
+            for r in train_results
+            for i, ret in enumerate(r["train_returns"])
+        ),
+    )
+    m_grid = np.geomspace(*TEST_RANGES["pole_mass"], cfg.heatmap_points)
+    l_grid = np.geomspace(*TEST_RANGES["pole_length"], cfg.heatmap_points)
+    mismatch = mismatch_map(m_grid, l_grid, cfg.heatmap_samples)
+    _write_csv(
+        out / "mismatch.csv",
+        (
+            {"pole_mass": mass, "pole_length": length, "mismatch": mismatch[i, j]}
+            for i, mass in enumerate(m_grid)
+            for j, length in enumerate(l_grid)
+        ),
+    )
+    # 2. testing curves
+    table = collect_rewards(eval_results)
+    _write_csv(
+        out / "testing_curves.csv",
+        (
+            {
+                "model": spec.key,
+                "method": spec.method,
+                "axis": ax,
+                "value": v,
+                "seed": s,
+                "episode": k,
+                "return": r,
+            }
+            for (spec, ax), curves in table.items()
+            for v, by_seed in sorted(curves.items())
+            for s, rewards in sorted(by_seed.items())
+            for k, r in enumerate(rewards)
+        ),
+    )
+    auc_rows = []
+    for spec in main_specs:
+        summary["robust_auc"][spec.method] = {}
+        for ax in AXES:
+            st = auc_stats(table[(spec, ax)], cfg.seeds, float(cfg.episode_steps))
+            summary["robust_auc"][spec.method][ax] = st
+            auc_rows.append(
+                {"method": spec.method, "axis": ax, **{k: v for k, v in st.items() if k != "per_seed"}}
+            )
+    _write_csv(out / "robust_auc.csv", auc_rows)
+    # 3. ablations
+    abl_table = collect_rewards(abl_results)
+    abl_rows = []
+    for name, entries in abl.items():
+        summary["ablations"][name] = []
+        for x, spec in entries:
+            per_seed = []
+            for seed in cfg.ablation_seeds:
+                aucs = [
+                    auc_stats(
+                        {v: {seed: r[seed]} for v, r in abl_table[(spec, ax)].items()},
+                        [seed],
+                        float(cfg.episode_steps),
+                    )["robust_auc"]
+                    for ax in AXES
+                ]
+                per_seed.append(aucs)
+                abl_rows.append(
+                    {
+                        "ablation": name,
+                        "setting": x,
+                        "model": spec.key,
+                        "seed": seed,
+                        "auc_mass": aucs[0],
+                        "auc_length": aucs[1],
+                        "auc_mean": float(np.mean(aucs)),
+                    }
+                )
+            arr = np.array(per_seed)
+            summary["ablations"][name].append(
+                {
+                    "setting": x,
+                    "model": spec.key,
+                    "auc_mass": float(arr[:, 0].mean()),
+                    "auc_length": float(arr[:, 1].mean()),
+                    "auc_mean": float(arr.mean()),
+                }
+            )
+    _write_csv(out / "ablations.csv", abl_rows)
+    plot_figures(cfg, out, main_specs, models, m_grid, l_grid, mismatch, table, summary)
+    return summary
+
+
+def print_summary(console: Any, summary: dict[str, Any], out: Path) -> None:
+    """Print the Robust-AUC and learned-parameter table of the main comparison.
+
+    :param console: a :class:`rich.console.Console`
+    :param summary: the study summary (:func:`write_outputs` plus ``wall_seconds``)
+    :param out: the output folder (named in the last line)
+    """
+    from rich.table import Table
+
+    table = Table(title="Cart-pole study: Robust-AUC (mean curve) and learned parameters")
+    for col in ("method", "AUC mass", "AUC length", "m range", "l range"):
+        table.add_column(col)
+    for method, aucs in summary["robust_auc"].items():
+        lp = summary["learned_params"][method]
+        table.add_row(
+            method,
+            f"{aucs['pole_mass']['robust_auc']:.3f}",
+            f"{aucs['pole_length']['robust_auc']:.3f}",
+            f"{lp['mass_min']:.3g}-{lp['mass_max']:.3g}",
+            f"{lp['length_min']:.3g}-{lp['length_max']:.3g}",
+        )
+    console.print(table)
+    console.print(f"wall time {summary['wall_seconds']:.0f} s; results in {out}")
