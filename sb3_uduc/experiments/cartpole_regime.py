@@ -40,16 +40,9 @@ from typing import Any
 import numpy as np
 import torch
 
-from sb3_uduc.experiments.cartpole import (
-    AXES,
-    METHODS,
-    ModelSpec,
-    StudyConfig,
-    build_ensemble,
-    evaluate_model,
-    grid_of,
-    train_model,
-)
+from sb3_uduc.experiments.cartpole.config import AXES, METHODS, ModelSpec, StudyConfig
+from sb3_uduc.experiments.cartpole.evaluation import evaluate_model, tested_values
+from sb3_uduc.experiments.cartpole.training import build_ensemble, train_model
 
 __all__ = ["RegimeStudyConfig", "main", "plan_cells", "regime_key", "run_regime_study"]
 
@@ -213,7 +206,7 @@ def plan_cells(cfg: RegimeStudyConfig) -> tuple[dict[str, dict[str, Any]], dict[
                 if tkey is not None:
                     train[tkey] = {"regime": regime, "spec": spec, "seed": seed, "cfg": run_cfg}
                 for axis in AXES:
-                    for value in grid_of(axis, points):
+                    for value in tested_values(axis, points):
                         key = f"eval/{regime}/{spec.key}/{seed}/{axis}/{float(value):.6g}"
                         evals[key] = {
                             "regime": regime,
@@ -323,10 +316,21 @@ def run_regime_study(cfg: RegimeStudyConfig, out: Path, console: Any = None) -> 
     todo_train = [k for k in train if k not in rows]
     todo_eval = [k for k in evals if k not in rows]
     start = time.perf_counter()
-    with Progress(TextColumn("{task.description}"), BarColumn(), MofNCompleteColumn(), TimeElapsedColumn(),
-                  console=console) as bar, cells_path.open("a") as fh:
-        task = bar.add_task("cart-pole regime cells", total=len(train) + len(evals),
-                            completed=len(train) + len(evals) - len(todo_train) - len(todo_eval))
+    with (
+        Progress(
+            TextColumn("{task.description}"),
+            BarColumn(),
+            MofNCompleteColumn(),
+            TimeElapsedColumn(),
+            console=console,
+        ) as bar,
+        cells_path.open("a") as fh,
+    ):
+        task = bar.add_task(
+            "cart-pole regime cells",
+            total=len(train) + len(evals),
+            completed=len(train) + len(evals) - len(todo_train) - len(todo_eval),
+        )
 
         def ready(key: str) -> bool:
             return evals[key]["train"] is None or evals[key]["train"] in rows
@@ -394,7 +398,9 @@ def _parser() -> argparse.ArgumentParser:
         help=f"the regime of the ablations (default: {d.ablation_regime}; 'none none' skips them)",
     )
     p.add_argument("--ablation-seeds", type=int, nargs="+", help=f"(default: {d.ablation_seeds})")
-    p.add_argument("--workers", type=int, help=f"worker processes (default: {d.workers}; --quick: {q.workers})")
+    p.add_argument(
+        "--workers", type=int, help=f"worker processes (default: {d.workers}; --quick: {q.workers})"
+    )
     return p
 
 

@@ -30,7 +30,8 @@ import numpy as np
 
 from sb3_uduc.evaluation.aggregate import bootstrap_mean_ci
 from sb3_uduc.evaluation.robust_auc import robust_auc
-from sb3_uduc.experiments.cartpole import AXES, NOMINAL, ModelSpec, grid_of
+from sb3_uduc.experiments.cartpole.config import AXES, NOMINAL, ModelSpec
+from sb3_uduc.experiments.cartpole.evaluation import tested_values
 from sb3_uduc.experiments.cartpole_regime import RegimeStudyConfig, read_cells, regime_key
 
 __all__ = ["compute_tables", "write_report"]
@@ -40,12 +41,17 @@ PAIRED_BASELINES = ("ensemble", "single", "uniform")
 
 
 def _seed_aucs(
-    rows: dict[str, dict[str, Any]], regime: str, spec: ModelSpec, seeds: tuple[int, ...], points: int, top: float
+    rows: dict[str, dict[str, Any]],
+    regime: str,
+    spec: ModelSpec,
+    seeds: tuple[int, ...],
+    points: int,
+    top: float,
 ) -> dict[str, dict[int, float]]:
     """axis -> seed -> Robust-AUC of that seed's curve (seeds with a missing cell left out)."""
     out: dict[str, dict[int, float]] = {}
     for axis in AXES:
-        values = grid_of(axis, points)
+        values = tested_values(axis, points)
         out[axis] = {}
         for seed in seeds:
             keys = [f"eval/{regime}/{spec.key}/{seed}/{axis}/{float(v):.6g}" for v in values]
@@ -81,7 +87,9 @@ def _spread(rows: dict[str, dict[str, Any]], regime: str, spec: ModelSpec, seeds
     }
 
 
-def compute_tables(cfg: RegimeStudyConfig, rows: dict[str, dict[str, Any]]) -> dict[str, list[dict[str, Any]]]:
+def compute_tables(
+    cfg: RegimeStudyConfig, rows: dict[str, dict[str, Any]]
+) -> dict[str, list[dict[str, Any]]]:
     """The ``regime``, ``paired`` and ``ablations`` tables (lists of flat rows).
 
     :param cfg: the study's configuration (its ``regime.json``)
@@ -174,22 +182,37 @@ def markdown(tables: dict[str, list[dict[str, Any]]]) -> str:
         "|---|---|---|---|---|---|---|---|---|",
     ]
     for r in tables["regime"]:
-        spread = [f"{r[k]:.2f}" if k in r else "-" for k in
-                  ("max_mass_ratio", "max_length_ratio", "log_mass_std", "log_length_std")]
-        lines.append(f"| {r['sigma']:g} | {r['epochs']} | {r['method']} | {_auc_cell(r, 'pole_mass')} | "
-                     f"{_auc_cell(r, 'pole_length')} | " + " | ".join(spread) + " |")
-    lines += ["", "| σ | epochs | pair | axis | mean diff | 95 % CI | seeds (per seed) |", "|---|---|---|---|---|---|---|"]
+        spread = [
+            f"{r[k]:.2f}" if k in r else "-"
+            for k in ("max_mass_ratio", "max_length_ratio", "log_mass_std", "log_length_std")
+        ]
+        lines.append(
+            f"| {r['sigma']:g} | {r['epochs']} | {r['method']} | {_auc_cell(r, 'pole_mass')} | "
+            f"{_auc_cell(r, 'pole_length')} | " + " | ".join(spread) + " |"
+        )
+    lines += [
+        "",
+        "| σ | epochs | pair | axis | mean diff | 95 % CI | seeds (per seed) |",
+        "|---|---|---|---|---|---|---|",
+    ]
     for r in tables["paired"]:
         ci = "-" if np.isnan(r["ci_lo"]) else f"[{r['ci_lo']:+.3f}, {r['ci_hi']:+.3f}]"
-        lines.append(f"| {r['sigma']:g} | {r['epochs']} | {r['pair']} | {r['axis']} | {r['mean_diff']:+.3f} | "
-                     f"{ci} | {r['n_seeds']} ({r['per_seed']}) |")
+        lines.append(
+            f"| {r['sigma']:g} | {r['epochs']} | {r['pair']} | {r['axis']} | {r['mean_diff']:+.3f} | "
+            f"{ci} | {r['n_seeds']} ({r['per_seed']}) |"
+        )
     if tables["ablations"]:
-        lines += ["", "| ablation | x | Robust-AUC mass | Robust-AUC length | max m / 0.1 | std log m |",
-                  "|---|---|---|---|---|---|"]
+        lines += [
+            "",
+            "| ablation | x | Robust-AUC mass | Robust-AUC length | max m / 0.1 | std log m |",
+            "|---|---|---|---|---|---|",
+        ]
         for r in tables["ablations"]:
             spread = [f"{r[k]:.2f}" if k in r else "-" for k in ("max_mass_ratio", "log_mass_std")]
-            lines.append(f"| {r['ablation']} | {r['x']:g} | {_auc_cell(r, 'pole_mass')} | "
-                         f"{_auc_cell(r, 'pole_length')} | " + " | ".join(spread) + " |")
+            lines.append(
+                f"| {r['ablation']} | {r['x']:g} | {_auc_cell(r, 'pole_mass')} | "
+                f"{_auc_cell(r, 'pole_length')} | " + " | ".join(spread) + " |"
+            )
     return "\n".join(lines) + "\n"
 
 
@@ -209,8 +232,15 @@ def _plots(cfg: RegimeStudyConfig, tables: dict[str, list[dict[str, Any]]], out:
                 mean = [r[f"{axis}_auc"] for r in rs]
                 std = [r[f"{axis}_std"] for r in rs]
                 label = method if method in ("single", "uniform") else f"{method}, {epochs} epochs"
-                ax.errorbar([r["sigma"] for r in rs], mean, yerr=std, capsize=3, marker="o",
-                            linestyle="-" if j == 0 else "--", label=label)
+                ax.errorbar(
+                    [r["sigma"] for r in rs],
+                    mean,
+                    yerr=std,
+                    capsize=3,
+                    marker="o",
+                    linestyle="-" if j == 0 else "--",
+                    label=label,
+                )
         ax.set_xscale("log")
         ax.set_xlabel("members' noise std σ")
         ax.set_ylabel(f"Robust-AUC ({axis})")
@@ -226,9 +256,17 @@ def _plots(cfg: RegimeStudyConfig, tables: dict[str, list[dict[str, Any]]], out:
     for ax, name in zip(axes[0], names, strict=True):
         rs = [r for r in tables["ablations"] if r["ablation"] == name]
         for axis in AXES:
-            ax.errorbar([r["x"] for r in rs], [r[f"{axis}_auc"] for r in rs],
-                        yerr=[r[f"{axis}_std"] for r in rs], capsize=3, marker="o", label=axis)
-        ax.set_xlabel({"inv_tau": "1/τ", "ensemble_size": "B", "self_regularization": "self-reg. (1 = on)"}[name])
+            ax.errorbar(
+                [r["x"] for r in rs],
+                [r[f"{axis}_auc"] for r in rs],
+                yerr=[r[f"{axis}_std"] for r in rs],
+                capsize=3,
+                marker="o",
+                label=axis,
+            )
+        ax.set_xlabel(
+            {"inv_tau": "1/τ", "ensemble_size": "B", "self_regularization": "self-reg. (1 = on)"}[name]
+        )
         ax.set_ylabel("Robust-AUC")
         ax.grid(alpha=0.3)
     axes[0][0].legend(fontsize=7)

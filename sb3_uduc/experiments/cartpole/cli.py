@@ -76,6 +76,11 @@ def _parser() -> argparse.ArgumentParser:
         help=f"process noise std of the task and the model (default: {d.noise_std:g})",
     )
     p.add_argument(
+        "--model-noise-std",
+        type=float,
+        help="the members' std alone (likelihood, UDUC negatives, planner particles); default: --noise-std",
+    )
+    p.add_argument(
         "--nll-reduction",
         choices=("mean", "sum"),
         help=f"NLL reduction over the state dims (default: {d.nll_reduction})",
@@ -113,6 +118,7 @@ def main(argv: Sequence[str] | None = None) -> int:
         ("tau", "uduc_tau"),
         ("epochs", "epochs"),
         ("noise_std", "noise_std"),
+        ("model_noise_std", "model_noise_std"),
         ("nll_reduction", "nll_reduction"),
         ("ablation_seeds", "ablation_seeds"),
         ("workers", "workers"),

@@ -7,6 +7,7 @@ ensemble configuration.
 
 from __future__ import annotations
 
+import math
 from dataclasses import dataclass, replace
 from typing import Any
 
@@ -79,7 +80,10 @@ class StudyConfig:
     :param bootstrap: one bootstrap resample of the data per member
     :param init_spread: learned members start log-uniform in ``[nominal / s, nominal * s]``
     :param uniform_factor: the ``uniform`` baseline's grid spans ``[nominal / f, nominal * f]``
-    :param noise_std: the task's fixed process noise (also the members' std)
+    :param noise_std: the task's fixed process noise (also the members' std unless ``model_noise_std`` is set)
+    :param model_noise_std: the members' std (their Gaussian likelihood, the UDUC negatives and the planner's
+        particles); ``None`` = ``noise_std``. A larger value than the task's lets UDUC's members spread
+        (``sb3_uduc.experiments.cartpole_regime``) while the task stays balanceable
     :param episode_steps: episode length (paper: 100)
     :param horizon: CEM planning horizon (Table 6: 15)
     :param iterations: CEM iterations (Table 6: 5)
@@ -114,6 +118,7 @@ class StudyConfig:
     init_spread: float = 2.0
     uniform_factor: float = 2.0
     noise_std: float = NOISE_STD
+    model_noise_std: float | None = None
     episode_steps: int = MAX_EPISODE_STEPS
     horizon: int = 15
     iterations: int = 5
@@ -174,8 +179,17 @@ class StudyConfig:
             raise ValueError("grid_points and ablation_grid_points must be >= 2 (Robust-AUC needs a range)")
         if self.workers < 1:
             raise ValueError(f"workers must be >= 1, got {self.workers}")
+        for name in ("noise_std", "model_noise_std"):
+            value = getattr(self, name)
+            if value is not None and not (math.isfinite(value) and value > 0):
+                raise ValueError(f"{name} must be finite and > 0, got {value!r}")
         if any(t <= 0 for t in self.ablation_inv_taus) or any(b < 1 for b in self.ablation_sizes):
             raise ValueError("ablation 1/tau values must be > 0 and ensemble sizes >= 1")
+
+    @property
+    def member_std(self) -> float:
+        """The members' std: ``model_noise_std``, else the task's ``noise_std``."""
+        return self.noise_std if self.model_noise_std is None else float(self.model_noise_std)
 
     def planner(self, ensemble: CartpolePhysicsEnsemble, seed: int) -> CEMPlanner:
         """The CEM-MPC controller of Table 6 on ``ensemble``.

@@ -42,7 +42,7 @@ def evaluate_model(
 
     if axis not in AXES:
         raise ValueError(f"unknown axis {axis!r}; valid choices: {', '.join(AXES)}")
-    ensemble = CartpolePhysicsEnsemble(params[:, 0], params[:, 1], noise_std=cfg.noise_std, learnable=False)
+    ensemble = CartpolePhysicsEnsemble(params[:, 0], params[:, 1], noise_std=cfg.member_std, learnable=False)
     planner = cfg.planner(ensemble, seed)
     env_kwargs = {**NOMINAL, axis: float(value)}
     env = DummyVecEnv(

@@ -29,13 +29,13 @@ def build_ensemble(spec: ModelSpec, cfg: StudyConfig, seed: int) -> CartpolePhys
     :return: the ensemble
     """
     if spec.method == "single":
-        return CartpolePhysicsEnsemble.single(spec.ensemble_size, noise_std=cfg.noise_std)
+        return CartpolePhysicsEnsemble.single(spec.ensemble_size, noise_std=cfg.member_std)
     if spec.method == "uniform":
         return CartpolePhysicsEnsemble.uniform(
-            spec.ensemble_size, factor=cfg.uniform_factor, noise_std=cfg.noise_std
+            spec.ensemble_size, factor=cfg.uniform_factor, noise_std=cfg.member_std
         )
     return CartpolePhysicsEnsemble.random_init(
-        spec.ensemble_size, spread=cfg.init_spread, seed=seed, noise_std=cfg.noise_std
+        spec.ensemble_size, spread=cfg.init_spread, seed=seed, noise_std=cfg.member_std
     )
 
 
