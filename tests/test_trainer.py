@@ -80,7 +80,8 @@ def test_uduc_members_disagree_more_away_from_the_data() -> None:
     """The paper's mechanism: same data, init, bootstrap and batches; only the loss differs (Eq. 3, lambda = tau = 1).
 
     Measured on this machine (seed 0): NLL OOD disagreement ~0.34 vs UDUC ~0.80 (2.3x) with in-distribution MSE
-    0.00265 for both (noise variance 0.0025). Other seeds and B = 5 give weaker ratios (see README).
+    0.00265 for both (noise variance 0.0025). Other seeds and B = 5 give weaker ratios (see docs/model.md,
+    "The mechanism, measured").
     """
     rng = np.random.default_rng(0)
 

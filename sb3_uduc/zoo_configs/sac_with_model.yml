@@ -10,7 +10,7 @@
 #   env step, shorter runs). Select them with `variant="cpu"` / `--variant cpu`.
 # * Perturbed IDs (UDUC/WalkerWalk-damping5-v0, ...) use the entry of their nominal task.
 #
-# Table 4 -> SB3 mapping (see README "SACWithModel" for details):
+# Table 4 -> SB3 mapping (see docs/learners.md "Zoo configs" for details):
 #   actor/critic learning rate -> learning_rate (SB3 uses one rate for both; equal in Table 4)
 #   temperature learning rate  -> ent_coef_lr (SACWithModel extension), init temperature -> ent_coef: auto_<v>
 #   critic target update rate / frequency -> tau / target_update_interval (counted in gradient steps)
