@@ -23,6 +23,8 @@ Conventions, for whoever writes these pages:
 
 from __future__ import annotations
 
+import ast
+import importlib.util
 import json
 import os
 import re
@@ -65,7 +67,8 @@ class Block:
     :param line: 1-based line of the opening fence
     :param lang: the fence's info string in lower case (``python``, ``bash``, ...)
     :param code: the block's text
-    :param marker: ``"skip"``, ``"slow"`` or ``""`` (the HTML comment on the line before the fence)
+    :param marker: ``"skip"``, ``"slow"`` or ``""`` (the HTML comment on the line before the fence); ``"imports"``
+        for the import statements of a block (:func:`imports_of`)
     """
 
     page: Path
@@ -76,8 +79,9 @@ class Block:
 
     @property
     def where(self) -> str:
-        """``page:line``, the page relative to the repository."""
-        return f"{self.page.relative_to(REPO)}:{self.line}"
+        """``page:line``, the page relative to the repository (``page:line imports`` for :func:`imports_of`)."""
+        suffix = " imports" if self.marker == "imports" else ""
+        return f"{self.page.relative_to(REPO)}:{self.line}{suffix}"
 
 
 def parse_blocks(page: Path) -> list[Block]:
@@ -112,19 +116,11 @@ def text_lines(page: Path) -> list[str]:
     :param page: the Markdown file
     :return: the lines links and headings are read from
     """
-    out: list[str] = []
-    fence: str | None = None
-    for line in page.read_text(encoding="utf-8").splitlines():
-        match = _FENCE.match(line)
-        if fence is None and not match:
-            out.append(line)
-            continue
-        if fence is None and match:
-            fence = match.group(1)
-        elif fence is not None and line.strip().startswith(fence):
-            fence = None
-        out.append("")
-    return out
+    lines = page.read_text(encoding="utf-8").splitlines()
+    for block in parse_blocks(page):  # the opening fence, the code and the closing fence
+        for i in range(block.line - 1, min(block.line + block.code.count("\n") + 1, len(lines))):
+            lines[i] = ""
+    return lines
 
 
 def github_anchors(page: Path) -> set[str]:
@@ -185,6 +181,23 @@ def command_kind(argv: list[str]) -> str | None:
     return "slow" if SLOW_FLAGS & set(argv) else None
 
 
+def shell_lines() -> list[tuple[str, list[str]]]:
+    """Every command line of the bash blocks of :data:`PAGES`.
+
+    :return: ``(page:line, argv)`` pairs, ``argv`` split as a shell does (comments dropped)
+    """
+    out: list[tuple[str, list[str]]] = []
+    for page in PAGES:
+        for block in parse_blocks(page):
+            if block.lang not in ("bash", "sh", "shell"):
+                continue
+            for offset, line in enumerate(block.code.replace("\\\n", " ").splitlines(), start=1):
+                argv = shlex.split(line, comments=True)
+                if argv:
+                    out.append((f"{page.relative_to(REPO)}:{block.line + offset}", argv))
+    return out
+
+
 def shell_commands(kind: str) -> list[tuple[str, list[str]]]:
     """The ``python -m sb3_uduc ...`` commands of a kind shown in the bash blocks of :data:`PAGES`, once each.
 
@@ -192,15 +205,21 @@ def shell_commands(kind: str) -> list[tuple[str, list[str]]]:
     :return: ``(page:line, argv)`` pairs, ``argv`` without the leading ``python``
     """
     out: dict[tuple[str, ...], str] = {}
-    for page in PAGES:
-        for block in parse_blocks(page):
-            if block.lang not in ("bash", "sh", "shell"):
-                continue
-            for offset, line in enumerate(block.code.replace("\\\n", " ").splitlines(), start=1):
-                argv = shlex.split(line, comments=True)
-                if command_kind(argv) == kind:
-                    out.setdefault(tuple(argv[1:]), f"{page.relative_to(REPO)}:{block.line + offset}")
+    for where, argv in shell_lines():
+        if command_kind(argv) == kind:
+            out.setdefault(tuple(argv[1:]), where)
     return [(where, list(argv)) for argv, where in out.items()]
+
+
+def imports_of(block: Block) -> Block:
+    """A block made of the module-level import statements of ``block`` (to check a skipped block's imports).
+
+    :param block: a Python block
+    :return: the same page and line, only its imports, marked ``"imports"``
+    """
+    tree = ast.parse(block.code)
+    lines = [ast.unparse(node) for node in tree.body if isinstance(node, (ast.Import, ast.ImportFrom))]
+    return Block(block.page, block.line, block.lang, "\n".join(lines) + "\n", "imports")
 
 
 def _env() -> dict[str, str]:
@@ -327,6 +346,24 @@ def test_the_checker_finds_links_anchors_and_blocks(tmp_path: Path) -> None:
 
 FAST_BLOCKS = python_blocks("")
 SLOW_BLOCKS = python_blocks("slow")
+#: The imports of the blocks that are not run fast (a moved module shows up without running them).
+IMPORT_BLOCKS = [imports_of(b) for b in [*SLOW_BLOCKS, *python_blocks("skip")]]
+
+
+def test_the_runner_reports_failures_and_time_limits(tmp_path: Path) -> None:
+    page = REPO / "README.md"
+    blocks = [
+        Block(page, 1, "python", "print('hi')\n", ""),
+        Block(page, 2, "python", "1 / 0\n", ""),
+        Block(page, 3, "python", "while True:\n    pass\n", ""),
+        Block(page, 4, "python", "import os; print(os.listdir('.'))\n", ""),
+    ]
+    results = run_blocks(blocks, 1, tmp_path)
+    assert [results[b.where]["ok"] for b in blocks] == [True, False, False, True]
+    assert results["README.md:1"]["stdout"] == "hi\n"
+    assert "ZeroDivisionError" in results["README.md:2"]["error"]
+    assert "time limit" in results["README.md:3"]["error"]
+    assert results["README.md:4"]["stdout"] == "[]\n"  # a fresh, empty working directory
 
 
 def test_every_python_block_compiles() -> None:
@@ -345,11 +382,18 @@ def test_the_readme_keeps_its_setup_commands_and_runnable_examples() -> None:
 @pytest.fixture(scope="module")
 def fast_results(tmp_path_factory: pytest.TempPathFactory) -> dict[str, dict[str, Any]]:
     """The results of every fast Python block, from one subprocess."""
-    return run_blocks(FAST_BLOCKS, BLOCK_LIMIT_S, tmp_path_factory.mktemp("docs_blocks"))
+    return run_blocks([*IMPORT_BLOCKS, *FAST_BLOCKS], BLOCK_LIMIT_S, tmp_path_factory.mktemp("docs_blocks"))
 
 
 @pytest.mark.parametrize("block", FAST_BLOCKS, ids=[b.where for b in FAST_BLOCKS])
 def test_python_block_runs(block: Block, fast_results: dict[str, dict[str, Any]]) -> None:
+    _assert_ran(fast_results, block)
+
+
+@pytest.mark.parametrize("block", IMPORT_BLOCKS, ids=[b.where for b in IMPORT_BLOCKS])
+def test_imports_of_skipped_and_slow_blocks_resolve(
+    block: Block, fast_results: dict[str, dict[str, Any]]
+) -> None:
     _assert_ran(fast_results, block)
 
 
@@ -363,6 +407,22 @@ def test_slow_python_block_runs(block: Block, tmp_path: Path) -> None:
 
 FAST_COMMANDS = shell_commands("fast")
 SLOW_COMMANDS = shell_commands("slow")
+
+
+def test_the_modules_and_scripts_of_the_commands_exist() -> None:
+    missing = []
+    for where, argv in shell_lines():
+        if argv[:2] == ["python", "-m"] and argv[2].split(".")[0] == "sb3_uduc":
+            if importlib.util.find_spec(argv[2]) is None:
+                missing.append(f"{where}: no module {argv[2]}")
+        elif (
+            argv[0] == "python"
+            and len(argv) > 1
+            and argv[1].endswith(".py")
+            and not (REPO / argv[1]).exists()
+        ):
+            missing.append(f"{where}: no script {argv[1]}")
+    assert not missing, "\n".join(missing)
 
 
 @pytest.mark.parametrize(("where", "argv"), FAST_COMMANDS, ids=[shlex.join(a) for _, a in FAST_COMMANDS])
