@@ -99,7 +99,8 @@ def test_own_model_is_evaluated_without_training(tmp_path, capsys):
 
 def test_default_out_folder_depends_on_settings(tmp_path, monkeypatch):
     from sb3_uduc.evaluation.cli import _default_out
-    from sb3_uduc.evaluation.sweep import make_config, make_plan, sweep_fingerprint
+    from sb3_uduc.evaluation.plan import make_plan, sweep_fingerprint
+    from sb3_uduc.evaluation.sweep_config import make_config
 
     a = make_config("tiny")
     b = make_config("tiny", episodes=5)

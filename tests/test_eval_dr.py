@@ -10,8 +10,8 @@ import numpy as np
 import pytest
 
 from sb3_uduc.envs import RandomizedEnv, get_task
-from sb3_uduc.evaluation.algorithms import ALGORITHMS, RANDOMIZED_ALGORITHMS, resolve_hyperparams
-from sb3_uduc.evaluation.cells import make_eval_env, make_train_env
+from sb3_uduc.evaluation.algorithm_hyperparams import resolve_hyperparams
+from sb3_uduc.evaluation.algorithms import ALGORITHMS, RANDOMIZED_ALGORITHMS
 from sb3_uduc.evaluation.cli import main
 from sb3_uduc.evaluation.dr import (
     DR_RANGE_NAMES,
@@ -21,16 +21,14 @@ from sb3_uduc.evaluation.dr import (
     parse_dr_items,
     resolve_dr_ranges,
 )
-from sb3_uduc.evaluation.report import EXTRA_PAIRS, ReportContext, compute_report, report_folder, task_grid
-from sb3_uduc.evaluation.sweep import (
-    PRESET_ESTIMATES,
-    PRESETS,
-    SweepMismatchError,
-    make_config,
-    make_plan,
-    run_sweep,
-    sweep_fingerprint,
-)
+from sb3_uduc.evaluation.episodes import make_eval_env, make_train_env
+from sb3_uduc.evaluation.plan import make_plan, sweep_fingerprint
+from sb3_uduc.evaluation.presets import PRESET_ESTIMATES, PRESETS
+from sb3_uduc.evaluation.report import compute_report, report_folder
+from sb3_uduc.evaluation.report_context import EXTRA_PAIRS, ReportContext, task_grid
+from sb3_uduc.evaluation.results_folder import SweepMismatchError
+from sb3_uduc.evaluation.sweep import run_sweep
+from sb3_uduc.evaluation.sweep_config import make_config
 
 WALKER = "UDUC/WalkerStand-v0"
 CARTPOLE = "UDUC/CartpoleBalance-v0"
@@ -381,7 +379,7 @@ def test_paired_report_adds_the_dr_comparison_pairs():
     assert diffs.keys() == expected.keys() and {(a, b) for a, b in EXTRA_PAIRS} <= diffs.keys()
     for key, value in expected.items():
         assert math.isclose(diffs[key], value, abs_tol=1e-3), key
-    from sb3_uduc.evaluation.report import markdown_report
+    from sb3_uduc.evaluation.report_tables import markdown_report
 
     md = markdown_report(report)
     assert "### Paired Robust-AUC difference to MBPO" in md

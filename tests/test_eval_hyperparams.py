@@ -14,15 +14,12 @@ from collections import OrderedDict
 import pytest
 import yaml
 
-from sb3_uduc.evaluation.algorithms import (
-    ModelEnvMismatchError,
-    check_model_env,
-    check_overrides,
-    resolve_hyperparams,
-    saved_env_id,
-)
+from sb3_uduc.evaluation.algorithm_hyperparams import check_overrides, resolve_hyperparams
 from sb3_uduc.evaluation.cli import build_parser, main
-from sb3_uduc.evaluation.sweep import PRESETS, effective_hyperparams, make_config, make_plan
+from sb3_uduc.evaluation.plan import effective_hyperparams, make_plan
+from sb3_uduc.evaluation.presets import PRESETS
+from sb3_uduc.evaluation.saved_models import ModelEnvMismatchError, check_model_env, saved_env_id
+from sb3_uduc.evaluation.sweep_config import make_config
 from sb3_uduc.hyperparams import HyperparameterError
 
 TINY = ["--config", "tiny", "--backend", "serial", "--no-progress"]

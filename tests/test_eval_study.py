@@ -11,37 +11,24 @@ import numpy as np
 import pytest
 
 from sb3_uduc.evaluation.aggregate import (
-    bootstrap_mean_ci,
     nominal_by_algo,
     nominal_table,
-    paired_differences,
     robust_auc_table,
     seed_auc_table,
     training_curve_table,
 )
-from sb3_uduc.evaluation.algorithms import (
-    ALGORITHMS,
-    detect_class,
-    load_model,
-    resolve_hyperparams,
-    zoo_entry,
-)
+from sb3_uduc.evaluation.algorithm_hyperparams import resolve_hyperparams, zoo_entry
+from sb3_uduc.evaluation.algorithms import ALGORITHMS
 from sb3_uduc.evaluation.cli import build_parser, main
-from sb3_uduc.evaluation.report import (
-    compute_report,
-    context_from_rows,
-    markdown_report,
-    report_folder,
-    resolve_alt_quantile,
-    resolve_threshold,
-)
-from sb3_uduc.evaluation.sweep import (
-    PRESETS,
-    effective_hyperparams,
-    make_config,
-    make_plan,
-    run_sweep,
-)
+from sb3_uduc.evaluation.paired import bootstrap_mean_ci, paired_differences
+from sb3_uduc.evaluation.plan import effective_hyperparams, make_plan
+from sb3_uduc.evaluation.presets import PRESETS
+from sb3_uduc.evaluation.report import compute_report, report_folder
+from sb3_uduc.evaluation.report_context import context_from_rows, resolve_alt_quantile, resolve_threshold
+from sb3_uduc.evaluation.report_tables import markdown_report
+from sb3_uduc.evaluation.saved_models import detect_class, load_model
+from sb3_uduc.evaluation.sweep import run_sweep
+from sb3_uduc.evaluation.sweep_config import make_config
 
 WALKER = "UDUC/WalkerStand-v0"
 CARTPOLE = "UDUC/CartpoleBalance-v0"

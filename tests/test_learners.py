@@ -354,8 +354,9 @@ def test_sweep_names_every_learner_and_loss():
 def test_tiny_sweep_trains_and_evaluates_td3_uduc_and_td3(tmp_path):
     from pathlib import Path
 
-    from sb3_uduc.evaluation.algorithms import detect_class
-    from sb3_uduc.evaluation.sweep import make_config, run_sweep
+    from sb3_uduc.evaluation.saved_models import detect_class
+    from sb3_uduc.evaluation.sweep import run_sweep
+    from sb3_uduc.evaluation.sweep_config import make_config
 
     cfg = make_config(
         "tiny",
@@ -394,7 +395,7 @@ def _python(code: str) -> subprocess.CompletedProcess:
 def test_importing_the_package_does_not_import_sb3_contrib():
     code = (
         "import sys, sb3_uduc, sb3_uduc.train, sb3_uduc.config, sb3_uduc.evaluation.algorithms, "
-        "sb3_uduc.evaluation.sweep, sb3_uduc.zoo\n"
+        "sb3_uduc.evaluation.algorithm_hyperparams, sb3_uduc.evaluation.sweep, sb3_uduc.zoo\n"
         "sb3_uduc.SACWithModel, sb3_uduc.TD3WithModel\n"
         "assert 'sb3_contrib' not in sys.modules, 'sb3_contrib imported'\n"
     )
@@ -407,7 +408,8 @@ def test_without_sb3_contrib_its_learners_name_the_extra():
         "import sys\n"
         "sys.modules['sb3_contrib'] = None  # as if it were not installed\n"
         "import sb3_uduc\n"
-        "from sb3_uduc.evaluation.algorithms import resolve_hyperparams, validate_algorithms\n"
+        "from sb3_uduc.evaluation.algorithm_hyperparams import resolve_hyperparams\n"
+        "from sb3_uduc.evaluation.algorithms import validate_algorithms\n"
         "resolve_hyperparams('uduc', 'UDUC/CartpoleBalance-v0', 'cpu', {'ensemble_size': 2})\n"
         "validate_algorithms(['tqc-uduc'])  # names are known; building needs the package\n"
         "for what in ('sb3_uduc.TQCWithModel', 'sb3_uduc.CrossQWithModel'):\n"

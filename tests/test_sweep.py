@@ -14,17 +14,17 @@ import numpy as np
 import pytest
 
 from sb3_uduc.envs import EnvSpecError
-from sb3_uduc.evaluation.aggregate import aggregate, format_csv, robust_auc_table, summarize
-from sb3_uduc.evaluation.algorithms import ALGORITHMS, UnknownAlgorithmError, resolve_hyperparams, zoo_entry
-from sb3_uduc.evaluation.cells import CellStore, cell_key, eval_seed
-from sb3_uduc.evaluation.sweep import (
-    SweepLockedError,
-    SweepMismatchError,
-    UnknownPresetError,
-    make_config,
-    make_plan,
-    run_sweep,
-)
+from sb3_uduc.evaluation.aggregate import aggregate, robust_auc_table, summarize
+from sb3_uduc.evaluation.algorithm_hyperparams import resolve_hyperparams, zoo_entry
+from sb3_uduc.evaluation.algorithms import ALGORITHMS, UnknownAlgorithmError
+from sb3_uduc.evaluation.cell_store import CellStore, cell_key
+from sb3_uduc.evaluation.csv_format import format_csv
+from sb3_uduc.evaluation.episodes import eval_seed
+from sb3_uduc.evaluation.plan import make_plan
+from sb3_uduc.evaluation.presets import UnknownPresetError
+from sb3_uduc.evaluation.results_folder import SweepLockedError, SweepMismatchError
+from sb3_uduc.evaluation.sweep import run_sweep
+from sb3_uduc.evaluation.sweep_config import make_config
 
 OUTPUT_FILES = ("summary.csv", "robust_auc.csv", "curves.png")
 

@@ -10,82 +10,38 @@ Aggregation (paper Fig. 5: "median and 25%-75%-quantile shading by running on 10
   curve, :func:`seed_auc_table`): median, 25%/75% quantiles, min, max, mean and standard deviation
   (``ddof=0``) over seeds. Optionally (``alt_quantile``, e.g. 0.1) also ``robust_auc_alt``: the Robust-AUC
   of the ``alt_quantile`` curve of the same pooled episodes (a third-party reading of the paper's appendix);
-* per ``(algo, param)`` against a baseline (``paired.csv``, :func:`paired_differences`): the per-seed
-  differences ``AUC_algo(seed) - AUC_baseline(seed)`` -- paired, because both models of a seed meet the same
-  evaluation episodes (common random numbers) -- their mean and a seeded percentile-bootstrap interval over
-  seeds (:func:`bootstrap_mean_ci`); the report adds a few fixed pairs with other baselines
-  (:data:`sb3_uduc.evaluation.report.EXTRA_PAIRS`, e.g. ``uduc-dr - nll-dr``) in the same columns;
+* per ``(algo, param)`` against a baseline (``paired.csv``): the paired per-seed differences of
+  :mod:`sb3_uduc.evaluation.paired`;
 * per training cell (``nominal.csv``, :func:`nominal_table`): the nominal return (median of its
   ``nominal_rewards``) and whether it is below the sweep's ``nominal_threshold`` ("did not learn the nominal
   task"); per algorithm (:func:`nominal_by_algo`) the median over seeds and how many seeds are below;
 * per ``(algo, env steps)`` (``training_curves.csv``, :func:`training_curve_table`): median and 25%/75%
   quantiles over seeds of each seed's mean evaluation return during training.
 
-The CSV writers sort rows and format floats with a fixed number of decimals so that an interrupted and
-resumed sweep writes byte-identical files.
+The rows come out sorted (:func:`order_key`); :mod:`sb3_uduc.evaluation.csv_format` writes them with fixed
+decimals, so that an interrupted and resumed sweep writes byte-identical files.
 """
 
 from __future__ import annotations
 
-import csv
-import io
-import os
 from collections import defaultdict
 from collections.abc import Iterable, Mapping, Sequence
-from pathlib import Path
 from typing import Any
 
 import numpy as np
-from numpy.typing import ArrayLike
 
 from sb3_uduc.evaluation.robust_auc import robust_auc
 
 __all__ = [
-    "ALT_AUC_FIELDS",
-    "AUC_FIELDS",
-    "CURVE_FIELDS",
-    "NOMINAL_FIELDS",
-    "PAIRED_FIELDS",
-    "SEED_AUC_FIELDS",
-    "SUMMARY_FIELDS",
     "aggregate",
-    "atomic_write_text",
-    "bootstrap_mean_ci",
-    "format_csv",
     "nominal_by_algo",
     "nominal_table",
-    "paired_differences",
+    "order_key",
     "robust_auc_table",
     "seed_auc_table",
     "summarize",
     "training_curve_table",
 ]
-
-SUMMARY_FIELDS = (
-    "algo", "param", "value", "env_id", "n_seeds", "n_episodes", "median", "q25", "q75", "mean", "std", "min", "max",
-)  # fmt: skip
-AUC_FIELDS = (
-    "algo", "param", "n_values", "value_lo", "value_hi", "n_seeds", "robust_auc",
-    "seed_median", "seed_q25", "seed_q75", "seed_min", "seed_max", "seed_mean", "seed_std", "complete",
-    "nominal_median", "nominal_below", "nominal_seeds",
-)  # fmt: skip
-#: extra columns of ``robust_auc.csv`` when an ``alt_quantile`` is set
-ALT_AUC_FIELDS = ("alt_quantile", "robust_auc_alt")
-SEED_AUC_FIELDS = ("algo", "param", "seed", "n_values", "robust_auc", "complete")
-PAIRED_FIELDS = (
-    "algo", "baseline", "param", "n_pairs", "diff_mean", "diff_min", "diff_max", "ci_lo", "ci_hi",
-    "confidence", "n_resamples",
-)  # fmt: skip
-NOMINAL_FIELDS = (
-    "algo", "seed", "n_episodes", "median", "q25", "q75", "mean", "min", "max", "threshold", "below",
-)  # fmt: skip
-CURVE_FIELDS = ("algo", "timesteps", "n_seeds", "median", "q25", "q75")
-
-_AUC_LIKE = {
-    "robust_auc", "robust_auc_alt", "seed_median", "seed_q25", "seed_q75", "seed_mean", "seed_std", "seed_min",
-    "seed_max", "diff_mean", "diff_min", "diff_max", "ci_lo", "ci_hi",
-}  # fmt: skip
-_SHORT_G = {"value", "value_lo", "value_hi", "alt_quantile", "confidence", "threshold"}
 
 
 def summarize(
@@ -96,7 +52,7 @@ def summarize(
     :param eval_rows: evaluation rows (``algo``, ``seed``, ``param``, ``value``, ``env_id``, ``episode_rewards``)
     :param algo_order: order of the algorithms in the output (others follow, alphabetically)
     :param param_order: order of the parameters in the output (others follow, alphabetically)
-    :return: one dict per ``(algo, param, value)`` with :data:`SUMMARY_FIELDS`, sorted
+    :return: one dict per ``(algo, param, value)`` with :data:`~sb3_uduc.evaluation.csv_format.SUMMARY_FIELDS`, sorted
     """
     groups: dict[tuple[str, str, float], list[Mapping[str, Any]]] = defaultdict(list)
     for row in eval_rows:
@@ -121,10 +77,17 @@ def summarize(
                 "max": float(rewards.max()),
             }
         )
-    return sorted(out, key=lambda r: (*_order_key(r, algo_order, param_order), r["value"]))
+    return sorted(out, key=lambda r: (*order_key(r, algo_order, param_order), r["value"]))
 
 
-def _order_key(row: Mapping[str, Any], algo_order: Sequence[str], param_order: Sequence[str]) -> tuple:
+def order_key(row: Mapping[str, Any], algo_order: Sequence[str], param_order: Sequence[str]) -> tuple:
+    """Sort key of a table row: algorithm, then parameter, each in the given order (others after, by name).
+
+    :param row: a row with ``algo`` and ``param``
+    :param algo_order: order of the algorithms
+    :param param_order: order of the parameters
+    :return: the key
+    """
     a, p = row["algo"], row["param"]
     return (
         algo_order.index(a) if a in algo_order else len(algo_order),
@@ -165,7 +128,7 @@ def seed_auc_table(
         any seed of the same ``(algo, param)`` has)
     :param algo_order: output order of the algorithms
     :param param_order: output order of the parameters
-    :return: one dict per ``(algo, param, seed)`` with :data:`SEED_AUC_FIELDS` (``robust_auc`` NaN with fewer
+    :return: one dict per ``(algo, param, seed)`` with :data:`~sb3_uduc.evaluation.csv_format.SEED_AUC_FIELDS` (``robust_auc`` NaN with fewer
         than 2 values), sorted
     """
     out = []
@@ -190,7 +153,7 @@ def seed_auc_table(
                     "complete": vs == expected,
                 }
             )
-    return sorted(out, key=lambda r: (*_order_key(r, algo_order, param_order), r["seed"]))
+    return sorted(out, key=lambda r: (*order_key(r, algo_order, param_order), r["seed"]))
 
 
 def robust_auc_table(
@@ -211,9 +174,9 @@ def robust_auc_table(
     :param algo_order: output order of the algorithms
     :param param_order: output order of the parameters
     :param alt_quantile: also compute ``robust_auc_alt``, the Robust-AUC of this quantile (e.g. 0.1) of the
-        pooled episodes per value (``None``: not computed, no :data:`ALT_AUC_FIELDS`)
+        pooled episodes per value (``None``: not computed, no :data:`~sb3_uduc.evaluation.csv_format.ALT_AUC_FIELDS`)
     :param nominal: :func:`nominal_by_algo` (``None``: the nominal columns are NaN / 0)
-    :return: one dict per ``(algo, param)`` with :data:`AUC_FIELDS` (and :data:`ALT_AUC_FIELDS`); AUC fields
+    :return: one dict per ``(algo, param)`` with :data:`~sb3_uduc.evaluation.csv_format.AUC_FIELDS` (and :data:`~sb3_uduc.evaluation.csv_format.ALT_AUC_FIELDS`); AUC fields
         are NaN with < 2 values
     """
     if alt_quantile is not None and not 0.0 <= float(alt_quantile) <= 1.0:
@@ -267,94 +230,7 @@ def robust_auc_table(
                 seed_std=float(arr.std()),
             )
         out.append(entry)
-    return sorted(out, key=lambda r: _order_key(r, algo_order, param_order))
-
-
-def bootstrap_mean_ci(
-    diffs: ArrayLike, n_resamples: int = 10_000, seed: int = 0, confidence: float = 0.95
-) -> tuple[float, float]:
-    """Percentile-bootstrap interval of the mean of ``diffs`` (resampled with replacement, seeded).
-
-    The same ``seed`` and input give the same interval. With ``n`` values there are only ``C(2n-1, n)``
-    distinct resamples (10 for ``n = 3``), so for a handful of seeds the interval is coarse.
-
-    :param diffs: the paired per-seed differences, ``n >= 2`` finite values
-    :param n_resamples: bootstrap resamples (>= 1)
-    :param seed: seed of the resampling
-    :param confidence: coverage in (0, 1), e.g. 0.95 for the 2.5% and 97.5% percentiles
-    :return: ``(lo, hi)``
-    :raises ValueError: for fewer than 2 values, non-finite values or bad settings
-    """
-    d = np.asarray(diffs, dtype=np.float64).ravel()
-    if d.size < 2 or not np.all(np.isfinite(d)):
-        raise ValueError(f"the bootstrap needs >= 2 finite differences, got {d.tolist()}")
-    if int(n_resamples) < 1:
-        raise ValueError(f"n_resamples must be >= 1, got {n_resamples}")
-    if not 0.0 < float(confidence) < 1.0:
-        raise ValueError(f"confidence must be in (0, 1), got {confidence!r}")
-    rng = np.random.default_rng(int(seed))
-    means = d[rng.integers(0, d.size, size=(int(n_resamples), d.size))].mean(axis=1)
-    alpha = (1.0 - float(confidence)) / 2.0
-    lo, hi = np.quantile(means, [alpha, 1.0 - alpha])
-    return float(lo), float(hi)
-
-
-def paired_differences(
-    seed_rows: Iterable[Mapping[str, Any]],
-    baseline: str = "nll",
-    n_resamples: int = 10_000,
-    seed: int = 0,
-    confidence: float = 0.95,
-    algo_order: Sequence[str] = (),
-    param_order: Sequence[str] = (),
-    algos: Sequence[str] | None = None,
-) -> list[dict[str, Any]]:
-    """Paired per-seed Robust-AUC differences to a baseline, with a bootstrap interval over seeds.
-
-    Pairs are the seeds that both the algorithm and the baseline have, with complete per-seed curves. Every
-    ``(algo, param)`` group resamples with a fresh generator seeded by ``seed`` (results do not depend on the
-    order of the groups).
-
-    :param seed_rows: :func:`seed_auc_table`
-    :param baseline: the algorithm subtracted (MBPO: ``"nll"``)
-    :param n_resamples: bootstrap resamples
-    :param seed: bootstrap seed
-    :param confidence: interval coverage
-    :param algo_order: output order of the algorithms
-    :param param_order: output order of the parameters
-    :param algos: only these algorithms minus the baseline (``None``: every algorithm of the rows)
-    :return: one dict per ``(algo, param)`` with :data:`PAIRED_FIELDS` (``algo != baseline``); ``diff_*`` NaN
-        without pairs, ``ci_*`` NaN with fewer than 2 pairs
-    """
-    auc: dict[tuple[str, str], dict[int, float]] = defaultdict(dict)
-    for r in seed_rows:
-        if r["complete"] and not np.isnan(r["robust_auc"]):
-            auc[(r["algo"], r["param"])][int(r["seed"])] = float(r["robust_auc"])
-    nan = float("nan")
-    out = []
-    for (algo, param), mine in auc.items():
-        base = auc.get((baseline, param))
-        if algo == baseline or base is None or (algos is not None and algo not in algos):
-            continue
-        seeds = sorted(set(mine) & set(base))
-        d = np.array([mine[s] - base[s] for s in seeds])
-        lo, hi = bootstrap_mean_ci(d, n_resamples, seed, confidence) if d.size >= 2 else (nan, nan)
-        out.append(
-            {
-                "algo": algo,
-                "baseline": baseline,
-                "param": param,
-                "n_pairs": int(d.size),
-                "diff_mean": float(d.mean()) if d.size else nan,
-                "diff_min": float(d.min()) if d.size else nan,
-                "diff_max": float(d.max()) if d.size else nan,
-                "ci_lo": lo,
-                "ci_hi": hi,
-                "confidence": float(confidence),
-                "n_resamples": int(n_resamples),
-            }
-        )
-    return sorted(out, key=lambda r: _order_key(r, algo_order, param_order))
+    return sorted(out, key=lambda r: order_key(r, algo_order, param_order))
 
 
 def nominal_table(
@@ -366,7 +242,7 @@ def nominal_table(
     :param threshold: the sweep's ``nominal_threshold``; ``below`` is ``median < threshold`` (``None``: no
         threshold, ``below`` is False)
     :param algo_order: output order of the algorithms
-    :return: one dict per ``(algo, seed)`` with :data:`NOMINAL_FIELDS`, sorted
+    :return: one dict per ``(algo, seed)`` with :data:`~sb3_uduc.evaluation.csv_format.NOMINAL_FIELDS`, sorted
     """
     out = []
     for row in train_rows:
@@ -423,7 +299,7 @@ def training_curve_table(
 
     :param train_rows: training rows
     :param algo_order: output order of the algorithms
-    :return: one dict per ``(algo, timesteps)`` with :data:`CURVE_FIELDS`, sorted
+    :return: one dict per ``(algo, timesteps)`` with :data:`~sb3_uduc.evaluation.csv_format.CURVE_FIELDS`, sorted
     """
     groups: dict[tuple[str, int], list[float]] = defaultdict(list)
     for row in train_rows:
@@ -465,53 +341,3 @@ def aggregate(
         summarize(eval_rows, algo_order, param_order),
         robust_auc_table(eval_rows, max_reward, grid, algo_order, param_order),
     )
-
-
-def _fmt(value: Any, field: str) -> str:
-    if value is None:
-        return ""
-    if isinstance(value, bool):
-        return "true" if value else "false"
-    if isinstance(value, (int, np.integer)):
-        return str(int(value))
-    if isinstance(value, (float, np.floating)):
-        if np.isnan(value):
-            return "nan"
-        if field in _SHORT_G:
-            return f"{float(value):.6g}"
-        if field in _AUC_LIKE:
-            return f"{float(value):.4f}"
-        return f"{float(value):.2f}"
-    return str(value)
-
-
-def format_csv(rows: Iterable[Mapping[str, Any]], fields: Sequence[str]) -> str:
-    """CSV text with fixed float formatting (rewards 2 decimals, Robust-AUC and its differences 4, parameter
-    values, quantiles and thresholds 6 significant digits).
-
-    :param rows: the rows
-    :param fields: column names, in order
-    :return: the CSV text (``\\n`` line endings)
-    """
-    buf = io.StringIO()
-    writer = csv.writer(buf, lineterminator="\n")
-    writer.writerow(fields)
-    for row in rows:
-        writer.writerow([_fmt(row[f], f) for f in fields])
-    return buf.getvalue()
-
-
-def atomic_write_text(path: str | Path, text: str) -> None:
-    """Write a text file atomically (temporary file in the same folder, fsync, ``os.replace``).
-
-    :param path: destination
-    :param text: content
-    """
-    path = Path(path)
-    path.parent.mkdir(parents=True, exist_ok=True)
-    tmp = path.with_name(f".{path.name}.{os.getpid()}.tmp")
-    with open(tmp, "w", encoding="utf-8", newline="") as fh:
-        fh.write(text)
-        fh.flush()
-        os.fsync(fh.fileno())
-    os.replace(tmp, path)

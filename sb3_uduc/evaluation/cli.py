@@ -32,7 +32,7 @@ __all__ = ["build_parser", "main"]
 
 
 def _default_help() -> str:
-    from sb3_uduc.evaluation.sweep import PRESET_ESTIMATES
+    from sb3_uduc.evaluation.presets import PRESET_ESTIMATES
 
     return (
         "Without options this runs the DEFAULT sweep (--config default; "
@@ -210,7 +210,7 @@ def _list(console: Any) -> None:
     from sb3_uduc.envs import TASKS
     from sb3_uduc.evaluation.algorithms import ALGORITHMS
     from sb3_uduc.evaluation.dr import DR_RANGE_NAMES, NAMED_DR_RANGES, describe_dr_ranges, resolve_dr_ranges
-    from sb3_uduc.evaluation.sweep import PRESETS
+    from sb3_uduc.evaluation.presets import PRESETS
 
     t = Table(title="tasks (--task) and perturbed parameters (--params; Table 1)")
     for col in ("task", "parameter", "short", "nominal", "test range"):
@@ -246,7 +246,8 @@ def _default_out(cfg: Any, fingerprint: dict[str, Any]) -> Path:
     """``results/eval/<task>-<config>-<hash>``; the hash covers the settings and the zoo entry, so a changed
     setting or an edited zoo config starts a new folder, while more seeds or algorithms reuse the folder."""
     from sb3_uduc.envs import get_task
-    from sb3_uduc.evaluation.algorithms import get_algorithm, zoo_entry
+    from sb3_uduc.evaluation.algorithm_hyperparams import zoo_entry
+    from sb3_uduc.evaluation.algorithms import get_algorithm
 
     zoo = zoo_entry(fingerprint["env_id"], cfg.zoo_variant) if not cfg.model_path else None
     content: dict[str, Any] = {"settings": fingerprint, "zoo": zoo}
@@ -264,7 +265,8 @@ def _default_out(cfg: Any, fingerprint: dict[str, Any]) -> Path:
 
 def _report_only(args: argparse.Namespace, console: Any) -> int:
     """``--report-only``: recompute and print the tables of ``--out`` from its ``cells.jsonl``."""
-    from sb3_uduc.evaluation.report import print_report, report_folder
+    from sb3_uduc.evaluation.report import report_folder
+    from sb3_uduc.evaluation.report_tables import print_report
 
     if args.out is None:
         console.print("[red]error:[/red] --report-only needs --out FOLDER (a sweep's results folder)")
@@ -301,18 +303,18 @@ def main(argv: Sequence[str] | None = None) -> int:
         return _report_only(args, console)
     if args.quick:
         args.config = "tiny"
-    from sb3_uduc.evaluation.algorithms import ModelEnvMismatchError, UnknownAlgorithmError, saved_env_id
-    from sb3_uduc.evaluation.sweep import (
-        SweepLockedError,
-        SweepMismatchError,
-        UnknownPresetError,
+    from sb3_uduc.evaluation.algorithms import UnknownAlgorithmError
+    from sb3_uduc.evaluation.plan import (
         effective_hyperparams,
         hyperparams_rich_table,
-        make_config,
         make_plan,
-        run_sweep,
         sweep_fingerprint,
     )
+    from sb3_uduc.evaluation.presets import UnknownPresetError
+    from sb3_uduc.evaluation.results_folder import SweepLockedError, SweepMismatchError
+    from sb3_uduc.evaluation.saved_models import ModelEnvMismatchError, saved_env_id
+    from sb3_uduc.evaluation.sweep import run_sweep
+    from sb3_uduc.evaluation.sweep_config import make_config
     from sb3_uduc.hyperparams import validate_hyperparams
     from sb3_uduc.train import parse_hyperparams
 
@@ -401,7 +403,7 @@ def main(argv: Sequence[str] | None = None) -> int:
     except (SweepMismatchError, SweepLockedError, ModelEnvMismatchError, ImportError) as exc:
         console.print(f"[red]error:[/red] {exc}")
         return 2
-    from sb3_uduc.evaluation.report import print_report
+    from sb3_uduc.evaluation.report_tables import print_report
 
     if result.report is not None:
         print_report(result.report, console)

@@ -7,7 +7,7 @@ physics drawn at every reset). Its nominal return and training curve are measure
 evaluation cells on the fixed perturbed envs, exactly as for the nominal learners, so the rows compare
 directly.
 
-The range is one setting (:attr:`SweepConfig.dr_ranges <sb3_uduc.evaluation.sweep.SweepConfig>`,
+The range is one setting (:attr:`SweepConfig.dr_ranges <sb3_uduc.evaluation.sweep_config.SweepConfig>`,
 ``eval --dr-ranges``, ``train --randomize``): a **named range** of :data:`NAMED_DR_RANGES` or an explicit
 mapping ``parameter -> (lo, hi)`` / ``(lo, hi, "log")``. Classic DR: every parameter of the task is drawn at
 once. Named ranges (U = uniform, logU = log-uniform; "k/10": how many of the sweep's 10-value Robust-AUC
