@@ -25,7 +25,14 @@ from sb3_uduc.evaluation.episodes import make_eval_env, make_train_env
 from sb3_uduc.evaluation.plan import make_plan, sweep_fingerprint
 from sb3_uduc.evaluation.presets import PRESET_ESTIMATES, PRESETS
 from sb3_uduc.evaluation.report import compute_report, report_folder
-from sb3_uduc.evaluation.report_context import EXTRA_PAIRS, ReportContext, task_grid
+from sb3_uduc.evaluation.report_context import (
+    EXTRA_PAIRS,
+    ReportContext,
+    context_from_rows,
+    paired_baseline,
+    task_grid,
+)
+from sb3_uduc.evaluation.report_tables import markdown_report
 from sb3_uduc.evaluation.results_folder import SweepMismatchError
 from sb3_uduc.evaluation.sweep import run_sweep
 from sb3_uduc.evaluation.sweep_config import make_config
@@ -379,8 +386,6 @@ def test_paired_report_adds_the_dr_comparison_pairs():
     assert diffs.keys() == expected.keys() and {(a, b) for a, b in EXTRA_PAIRS} <= diffs.keys()
     for key, value in expected.items():
         assert math.isclose(diffs[key], value, abs_tol=1e-3), key
-    from sb3_uduc.evaluation.report_tables import markdown_report
-
     md = markdown_report(report)
     assert "### Paired Robust-AUC difference to MBPO" in md
     assert "### Paired Robust-AUC differences of the domain-randomization comparison" in md
@@ -395,3 +400,46 @@ def test_pairs_need_both_algorithms():
     report = compute_report(rows, ctx)
     assert [(r["algo"], r["baseline"]) for r in report.paired] == [("uduc", "nll")]
     assert np.isclose(report.paired[0]["diff_mean"], 0.1)
+
+
+def test_other_learners_are_paired_with_their_own_mbpo():
+    aucs = {
+        "nll": [0.5, 0.5],
+        "uduc": [0.6, 0.7],
+        "sac": [0.4, 0.4],
+        "uduc-dr": [0.55, 0.55],
+        "td3-nll": [0.3, 0.4],
+        "td3-uduc": [0.45, 0.45],
+        "td3": [0.2, 0.2],
+        "tqc-nll": [0.6, 0.6],
+        "tqc-fdiv": [0.7, 0.7],
+    }
+    _, rows = _rows(aucs)
+    report = compute_report(rows, context_from_rows(rows))
+    diffs = {(r["algo"], r["baseline"]): r["diff_mean"] for r in report.paired}
+    expected = {
+        ("uduc", "nll"): 0.15,
+        ("sac", "nll"): -0.1,
+        ("uduc-dr", "nll"): 0.05,  # the DR learners are SAC-based: against MBPO, as before
+        ("td3-uduc", "td3-nll"): 0.1,
+        ("td3", "td3-nll"): -0.15,
+        ("tqc-fdiv", "tqc-nll"): 0.1,
+    }
+    assert diffs.keys() == expected.keys()  # no td3-nll - nll: each learner's MBPO is its own reference
+    for key, value in expected.items():
+        assert math.isclose(diffs[key], value, abs_tol=1e-9), key
+    md = markdown_report(report)
+    assert "### Paired Robust-AUC difference to the same learner's MBPO\n" in md
+    assert "| MBPO-TD3+UDUC - MBPO-TD3 | +0.100" in md and "| TD3 - MBPO-TD3 | -0.150" in md
+    assert "| MBPO-TQC+FDIV - MBPO-TQC | +0.100" in md and "| MBPO+UDUC - MBPO | +0.150" in md
+    # a sweep of one other learner names its MBPO
+    td3 = [r for r in rows if r["algo"].startswith("td3")]
+    assert "### Paired Robust-AUC difference to MBPO-TD3\n" in markdown_report(
+        compute_report(td3, context_from_rows(td3))
+    )
+    # without its own learner's MBPO an algorithm has no paired difference (not one to SAC's MBPO)
+    no_td3_nll = [r for r in rows if r["algo"] != "td3-nll"]
+    report = compute_report(no_td3_nll, context_from_rows(no_td3_nll))
+    assert {r["algo"] for r in report.paired} == {"uduc", "sac", "uduc-dr", "tqc-fdiv"}
+    assert paired_baseline("crossq-l2") == "crossq-nll" and paired_baseline("crossq") == "crossq-nll"
+    assert paired_baseline("sac-dr") == paired_baseline("sac-utd") == paired_baseline("model") == "nll"

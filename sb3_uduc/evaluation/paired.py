@@ -1,10 +1,11 @@
 """Paired per-seed Robust-AUC differences to a baseline, with a seeded bootstrap interval over seeds.
 
 Per ``(algo, param)`` against a baseline (``paired.csv``, :func:`paired_differences`): the per-seed
-differences ``AUC_algo(seed) - AUC_baseline(seed)`` of :func:`~sb3_uduc.evaluation.aggregate.seed_auc_table` -- paired,
-because both models of a seed meet the same evaluation episodes (common random numbers) -- their mean and a
-seeded percentile-bootstrap interval over seeds (:func:`bootstrap_mean_ci`). Which baseline each algorithm is
-compared with is the report's choice (:class:`sb3_uduc.evaluation.report_context.ReportContext`).
+differences ``AUC_algo(seed) - AUC_baseline(seed)`` of :func:`~sb3_uduc.evaluation.aggregate.seed_auc_table`
+-- paired, because both models of a seed meet the same evaluation episodes (common random numbers) -- their
+mean and a seeded percentile-bootstrap interval over seeds (:func:`bootstrap_mean_ci`). Which baseline each
+algorithm is compared with is the report's choice: MBPO on its own learner
+(:meth:`sb3_uduc.evaluation.report_context.ReportContext.baseline_of`: ``uduc - nll``, ``td3-uduc - td3-nll``).
 """
 
 from __future__ import annotations

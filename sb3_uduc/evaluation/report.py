@@ -14,10 +14,12 @@ Files written into the results folder:
   return and how many of its seeds are below the nominal threshold; with ``alt_quantile`` also
   ``robust_auc_alt`` (the Robust-AUC of that quantile curve of the pooled episodes);
 * ``robust_auc_seeds.csv`` -- the per-seed Robust-AUC;
-* ``paired.csv`` -- per ``(algo, param)``: the paired per-seed difference to MBPO (``algo - nll``), its mean
-  and a seeded percentile-bootstrap interval over seeds; with domain-randomization learners also the pairs of
-  :data:`~sb3_uduc.evaluation.report_context.EXTRA_PAIRS` that the sweep has (``uduc-dr - nll-dr``, ``uduc - sac-dr``, ...; column
-  ``baseline``);
+* ``paired.csv`` -- per ``(algo, param)``: the paired per-seed difference to MBPO on the same learner
+  (``uduc - nll``, ``sac - nll``, ``uduc-dr - nll``; ``td3-uduc - td3-nll``, ``tqc - tqc-nll``: column
+  ``baseline``, :meth:`~sb3_uduc.evaluation.report_context.ReportContext.baseline_of`), its mean and a seeded
+  percentile-bootstrap interval over seeds; with domain-randomization learners also the pairs of
+  :data:`~sb3_uduc.evaluation.report_context.EXTRA_PAIRS` that the sweep has (``uduc-dr - nll-dr``,
+  ``uduc - sac-dr``, ...);
 * ``nominal.csv`` -- per training cell: nominal return (``nominal_episodes`` deterministic episodes on the
   training env after training) and whether it is below the threshold;
 * ``training_curves.csv`` / ``training_curves.png`` -- when the training cells recorded curves
@@ -37,6 +39,7 @@ from typing import Any
 from sb3_uduc.evaluation.aggregate import (
     nominal_by_algo,
     nominal_table,
+    order_key,
     robust_auc_table,
     seed_auc_table,
     summarize,
@@ -68,7 +71,8 @@ class Report:
     :param summary: per ``(algo, param, value)``
     :param auc: per ``(algo, param)``
     :param seed_auc: per ``(algo, param, seed)``
-    :param paired: per ``(algo, param)``, against :attr:`ReportContext.baseline`, then per ``(algo, baseline,
+    :param paired: per ``(algo, param)``, against MBPO on the algorithm's learner
+        (:meth:`~sb3_uduc.evaluation.report_context.ReportContext.baseline_of`), then per ``(algo, baseline,
         param)`` of :attr:`~sb3_uduc.evaluation.report_context.ReportContext.pairs`
     :param nominal: per training cell
     :param nominal_algo: per algorithm
@@ -100,11 +104,23 @@ def compute_report(rows: Iterable[Mapping[str, Any]], context: ReportContext) ->
     by_algo = nominal_by_algo(nominal)
     max_reward = c.task.max_episode_reward
     seed_auc = seed_auc_table(evals, max_reward, c.grid, c.algos, c.params)
-    paired = paired_differences(
-        seed_auc, c.baseline, c.n_resamples, c.bootstrap_seed, algo_order=c.algos, param_order=c.params
-    )
+    by_baseline: dict[str, list[str]] = {}  # each algorithm against MBPO on its own learner
+    for algo in dict.fromkeys(r["algo"] for r in seed_auc):
+        by_baseline.setdefault(c.baseline_of(algo), []).append(algo)
+    paired: list[dict[str, Any]] = []
+    for baseline, algos in by_baseline.items():
+        paired += paired_differences(
+            seed_auc,
+            baseline,
+            c.n_resamples,
+            c.bootstrap_seed,
+            algo_order=c.algos,
+            param_order=c.params,
+            algos=algos,
+        )
+    paired.sort(key=lambda r: order_key(r, c.algos, c.params))
     for algo, baseline in c.pairs:
-        if baseline != c.baseline:  # (x, nll) is in the main table already
+        if baseline != c.baseline_of(algo):  # (x, nll) is in the main table already
             paired += paired_differences(
                 seed_auc, baseline, c.n_resamples, c.bootstrap_seed, param_order=c.params, algos=[algo]
             )

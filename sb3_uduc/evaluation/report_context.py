@@ -2,11 +2,11 @@
 
 The context holds the task, the expected grid, labels and orders, and the report settings: the nominal
 threshold (:func:`resolve_threshold`, default per task: :data:`NOMINAL_THRESHOLDS`), the alternative
-quantile (:func:`resolve_alt_quantile`), the bootstrap of the paired differences, their baseline
-(:data:`BASELINE`) and the further pairs of the domain-randomization comparison (:data:`EXTRA_PAIRS`). It
-comes from a sweep plan (:func:`context_from_plan`: what :func:`~sb3_uduc.evaluation.sweep.run_sweep` writes)
-or from the rows alone and the settings a results folder recorded (:func:`context_from_rows`:
-``--report-only``).
+quantile (:func:`resolve_alt_quantile`), the bootstrap of the paired differences, their baseline (MBPO on
+each algorithm's learner, :func:`paired_baseline`: ``uduc - nll``, ``td3-uduc - td3-nll``) and the further
+pairs of the domain-randomization comparison (:data:`EXTRA_PAIRS`). It comes from a sweep plan
+(:func:`context_from_plan`: what :func:`~sb3_uduc.evaluation.sweep.run_sweep` writes) or from the rows alone
+and the settings a results folder recorded (:func:`context_from_rows`: ``--report-only``).
 """
 
 from __future__ import annotations
@@ -27,6 +27,7 @@ __all__ = [
     "context_from_plan",
     "context_from_rows",
     "default_threshold",
+    "paired_baseline",
     "resolve_alt_quantile",
     "resolve_threshold",
     "sort_algos",
@@ -38,13 +39,16 @@ __all__ = [
 #: it "did not learn the nominal task". 600 of 1000 on walker_stand = the walker stands. Other tasks: none.
 NOMINAL_THRESHOLDS: dict[str, float] = {"WalkerStand": 600.0}
 
-#: The algorithm the paired differences subtract (MBPO).
+#: The algorithm the paired differences subtract (MBPO, the ``nll`` ensemble loss): ``uduc - nll``; an
+#: algorithm of another learner subtracts that learner's variant of it (``td3-uduc - td3-nll``, see
+#: :func:`paired_baseline`).
 BASELINE = "nll"
 
 #: Further paired differences ``(algo, baseline)``, reported when the sweep has both: the questions of the
 #: domain-randomization comparison. Does UDUC+DR beat DR (``uduc-dr - nll-dr``: the same learner and
 #: training distribution, only the model loss differs; ``uduc-dr - sac-dr``)? Does UDUC trained on one
-#: environment match DR (``uduc - nll-dr``, ``uduc - sac-dr``)? (``* - nll`` are in the main table.)
+#: environment match DR (``uduc - nll-dr``, ``uduc - sac-dr``)? (``* - nll`` are in the main table: the DR
+#: algorithms are SAC-based, so ``uduc-dr - nll``, ``nll-dr - nll``, ``sac-dr - nll``.)
 EXTRA_PAIRS: tuple[tuple[str, str], ...] = (
     ("uduc-dr", "nll-dr"),
     ("uduc-dr", "sac-dr"),
@@ -53,6 +57,28 @@ EXTRA_PAIRS: tuple[tuple[str, str], ...] = (
 )
 
 _OFF = ("none", "off", "null")
+
+
+def paired_baseline(algo: str, baseline: str = BASELINE) -> str:
+    """The algorithm the main paired difference of ``algo`` subtracts: ``baseline`` on the same learner.
+
+    The SAC-based algorithms (``l2``, ``uduc``, ``sac``, ``sac-utd``, the DR ones ``nll-dr``, ``uduc-dr``,
+    ``sac-dr``) and names outside the registry (a user model) subtract ``baseline`` itself (``uduc - nll``);
+    an algorithm of another learner (:attr:`~sb3_uduc.evaluation.algorithms.AlgorithmSpec.learner`) subtracts
+    that learner's variant ``<learner>-<baseline>`` when it is registered (``td3-uduc - td3-nll``,
+    ``tqc-fdiv - tqc-nll``, the model-free ``crossq - crossq-nll``), else ``baseline``.
+
+    :param algo: algorithm name
+    :param baseline: the baseline of the SAC-based algorithms (:data:`BASELINE`)
+    :return: the algorithm subtracted (``algo`` itself for a baseline: no difference)
+    """
+    from sb3_uduc.evaluation.algorithms import ALGORITHMS
+
+    spec = ALGORITHMS.get(algo)
+    if spec is None or spec.learner == "sac":
+        return baseline
+    own = f"{spec.learner}-{baseline}"
+    return own if own in ALGORITHMS else baseline
 
 
 def default_threshold(task: str | TaskSpec) -> float | None:
@@ -156,7 +182,8 @@ class ReportContext:
     :param alt_quantile: quantile of the alternative Robust-AUC (``None``: not computed)
     :param n_resamples: bootstrap resamples of the paired differences
     :param bootstrap_seed: bootstrap seed
-    :param baseline: the algorithm the paired differences subtract
+    :param baseline: the algorithm the paired differences of the SAC-based algorithms subtract; those of
+        another learner subtract its variant (:meth:`baseline_of`)
     :param pairs: further ``(algo, baseline)`` differences, computed when both are in the rows
     :param dr_ranges: the DR training ranges of the ``*-dr`` algorithms (``None``: no such algorithm)
     """
@@ -179,6 +206,14 @@ class ReportContext:
     def headers(self) -> dict[str, str]:
         """Parameter -> short column title (``thigh``, ``damping``, ...)."""
         return {p: self.task.params[p].short if p in self.task.params else p for p in self.params}
+
+    def baseline_of(self, algo: str) -> str:
+        """The algorithm the main paired difference of ``algo`` subtracts (:func:`paired_baseline`).
+
+        :param algo: algorithm name
+        :return: :attr:`baseline` on the learner of ``algo`` (``nll``, ``td3-nll``, ...)
+        """
+        return paired_baseline(algo, self.baseline)
 
 
 def context_from_plan(plan: Any) -> ReportContext:

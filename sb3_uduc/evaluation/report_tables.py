@@ -140,7 +140,7 @@ def _paired_caption(report: Report, extra: bool = False) -> str:
     c = report.context
     n = max((r["n_pairs"] for r in report.paired), default=0)
     confidence = report.paired[0]["confidence"] if report.paired else 0.95
-    to = "(row: algorithm - baseline)" if extra else f"to {c.labels.get(c.baseline, c.baseline)}"
+    to = "(row: algorithm - baseline)" if extra else f"to {_main_baseline(report)}"
     text = (
         f"mean over seeds of the paired per-seed Robust-AUC difference {to} "
         f"(both models of a seed meet the same evaluation episodes), [{100 * confidence:g}% percentile "
@@ -157,19 +157,36 @@ def _paired_caption(report: Report, extra: bool = False) -> str:
     return text
 
 
+def _shown_pairs(report: Report, extra: bool) -> list[tuple[str, str]]:
+    """The ``(algo, baseline)`` pairs of a table that have a row: each algorithm against MBPO on its learner
+    (``extra=False``, in algorithm order) or the
+    :attr:`~sb3_uduc.evaluation.report_context.ReportContext.pairs` (``extra=True``, in their order)."""
+    c = report.context
+    if extra:
+        pairs = [(a, b) for a, b in c.pairs if b != c.baseline_of(a)]
+    else:
+        pairs = [(a, c.baseline_of(a)) for a in c.algos]
+    have = {(r["algo"], r["baseline"]) for r in report.paired if r["param"] in c.params}
+    return [pair for pair in pairs if pair in have]
+
+
+def _main_baseline(report: Report) -> str:
+    """What the main paired differences subtract, in words: ``MBPO`` when every row has the same baseline,
+    ``the same learner's MBPO`` when the sweep has several learners (``td3-uduc - td3-nll``)."""
+    c = report.context
+    baselines = {b for _, b in _shown_pairs(report, extra=False)}
+    if len(baselines) > 1:
+        return f"the same learner's {c.labels.get(c.baseline, c.baseline)}"
+    base = baselines.pop() if baselines else c.baseline
+    return c.labels.get(base, base)
+
+
 def _paired_rows(report: Report, extra: bool) -> list[tuple[str, list[str]]]:
-    """``(row label, cells)`` of the differences to the baseline (``extra=False``, in algorithm order) or of
-    the :attr:`~sb3_uduc.evaluation.report_context.ReportContext.pairs` (``extra=True``, in their order)."""
+    """``(row label, cells)`` of the rows of a paired table (:func:`_shown_pairs`)."""
     c = report.context
     by = {(r["algo"], r["baseline"], r["param"]): r for r in report.paired}
-    if extra:
-        pairs = [(a, b) for a, b in c.pairs if b != c.baseline]
-    else:
-        pairs = [(a, c.baseline) for a in c.algos]
     out = []
-    for a, b in pairs:
-        if not any((a, b, p) in by for p in c.params):
-            continue
+    for a, b in _shown_pairs(report, extra):
         cells = [_paired_text(by[(a, b, p)]) if (a, b, p) in by else "-" for p in c.params]
         out.append((f"{c.labels.get(a, a)} - {c.labels.get(b, b)}", cells))
     return out
@@ -180,17 +197,17 @@ _EXTRA_TITLE = "paired Robust-AUC differences of the domain-randomization compar
 
 
 def paired_rich_table(report: Report, extra: bool = False) -> Any:
-    """The paired differences to the baseline as a ``rich`` table (one row per algorithm).
+    """The paired differences to MBPO on each algorithm's learner as a ``rich`` table (one row per algorithm).
 
     :param report: the report
-    :param extra: the table of the further pairs (:attr:`~sb3_uduc.evaluation.report_context.ReportContext.pairs`) instead
+    :param extra: the table of the further pairs
+        (:attr:`~sb3_uduc.evaluation.report_context.ReportContext.pairs`) instead
     :return: a :class:`rich.table.Table`
     """
     from rich.table import Table
 
     c = report.context
-    base = c.labels.get(c.baseline, c.baseline)
-    title = _EXTRA_TITLE if extra else f"paired Robust-AUC difference to {base}"
+    title = _EXTRA_TITLE if extra else f"paired Robust-AUC difference to {_main_baseline(report)}"
     table = Table(title=title, caption=_paired_caption(report, extra))
     table.add_column("difference" if extra else "algorithm", no_wrap=True)
     for p in c.params:
@@ -236,7 +253,7 @@ def markdown_report(report: Report) -> str:
             + f" | {mean} |"
         )
     lines += [""] + [f"{note}" for note in _footnotes(report)] + [""]
-    base = c.labels.get(c.baseline, c.baseline)
+    base = _main_baseline(report)
     for extra, title in ((False, f"Paired Robust-AUC difference to {base}"), (True, _EXTRA_TITLE)):
         rows = _paired_rows(report, extra)
         if not rows:
