@@ -28,7 +28,7 @@ from typing import Any
 
 import numpy as np
 
-from sb3_uduc.evaluation.aggregate import bootstrap_mean_ci
+from sb3_uduc.evaluation.paired import bootstrap_mean_ci
 from sb3_uduc.evaluation.robust_auc import robust_auc
 from sb3_uduc.experiments.cartpole.config import AXES, NOMINAL, ModelSpec
 from sb3_uduc.experiments.cartpole.evaluation import tested_values
