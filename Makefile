@@ -9,7 +9,7 @@ export MUJOCO_GL ?= egl
 # Empty (the default): torch comes from pip's configured indexes like every other package.
 TORCH_INDEX_URL ?=
 
-.PHONY: install test test-slow lint format type eval results bench cartpole clean
+.PHONY: install test test-slow lint format type eval results bench cartpole cartpole-regime clean
 
 # `make eval` options (empty = the CLI's default sweep: walker_stand, nll uduc sac, the CPU zoo entry, 4 parameters
 # x 10 values x 10 episodes; about 50 min on 2 cores, an estimate); e.g.
@@ -62,10 +62,19 @@ eval:
 		$(if $(SEEDS),--seeds $(SEEDS)) $(if $(EPISODES),--episodes $(EPISODES)) \
 		$(if $(CONFIG),--config $(CONFIG)) $(if $(OUT),--out $(OUT)) $(if $(BACKEND),--backend $(BACKEND)) $(ARGS)
 
-# Recompute the tables and figures of every committed sweep (docs/results/*/cells.jsonl) in place; the tables
-# must come out unchanged (`git diff docs/results`; tests/test_committed_results.py checks the same).
+# Recompute the tables and figures of every committed study (docs/results/*/cells.jsonl: walker sweeps and the
+# cart-pole regime study) in place; the tables must come out unchanged (`git diff docs/results`;
+# tests/test_committed_results.py checks the same).
 results:
-	for d in docs/results/*/; do $(PY) -m sb3_uduc eval --report-only --no-progress --out $$d || exit 1; done
+	for d in docs/results/*/; do \
+		if [ -f $$d/sweep.json ]; then $(PY) -m sb3_uduc eval --report-only --no-progress --out $$d || exit 1; fi; \
+		if [ -f $$d/regime.json ]; then $(PY) -m sb3_uduc cartpole-regime --report-only --out $$d || exit 1; fi; \
+	done
+
+# The cart-pole regime study (issue 14: members' noise x epochs, 3 seeds, paired differences, ablations);
+# resumable: rerun to continue. make cartpole-regime ARGS=--quick for a smoke test.
+cartpole-regime:
+	$(PY) -m sb3_uduc cartpole-regime $(if $(OUT),--out $(OUT)) $(ARGS)
 
 cartpole:
 	$(PY) -m sb3_uduc cartpole $(ARGS)

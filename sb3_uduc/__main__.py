@@ -1,4 +1,4 @@
-"""Command line: ``python -m sb3_uduc {train,eval,cartpole} ...`` (also installed as ``sb3-uduc``)."""
+"""Command line: ``python -m sb3_uduc {train,eval,cartpole,cartpole-regime} ...`` (also installed as ``sb3-uduc``)."""
 
 from __future__ import annotations
 
@@ -14,6 +14,10 @@ COMMANDS: dict[str, tuple[str, str]] = {
     ),
     "eval": ("sb3_uduc.evaluation.cli", "robustness sweep: train on nominal, test on perturbed tasks"),
     "cartpole": ("sb3_uduc.experiments.cartpole.cli", "the cart-pole study (physics ensemble + CEM-MPC)"),
+    "cartpole-regime": (
+        "sb3_uduc.experiments.cartpole_regime.cli",
+        "the cart-pole regime study: members' noise x epochs, seeds, paired differences, ablations",
+    ),
 }
 
 
@@ -25,7 +29,7 @@ def main(argv: Sequence[str] | None = None) -> int:
     """
     args = list(sys.argv[1:] if argv is None else argv)
     if not args or args[0] in ("-h", "--help") or args[0] not in COMMANDS:
-        lines = [f"  {name:<9} {help_}" for name, (_, help_) in COMMANDS.items()]
+        lines = [f"  {name:<15} {help_}" for name, (_, help_) in COMMANDS.items()]
         msg = (
             "usage: python -m sb3_uduc {"
             + ",".join(COMMANDS)

@@ -18,7 +18,7 @@ from sb3_uduc.envs.cartpole import (
 from sb3_uduc.evaluation.robust_auc import robust_auc
 from sb3_uduc.experiments.cartpole.config import AXES, NOMINAL, TEST_RANGES, StudyConfig
 
-__all__ = ["auc_stats", "evaluate_model", "mismatch_map", "tested_values"]
+__all__ = ["auc_stats", "axis_grid", "evaluate_model", "mismatch_map"]
 
 
 def evaluate_model(
@@ -78,7 +78,7 @@ def mismatch_map(masses: np.ndarray, lengths: np.ndarray, n_samples: int = 256, 
     return ((out - ref) ** 2).sum(axis=-1).mean(axis=-1)
 
 
-def tested_values(axis: str, n: int) -> np.ndarray:
+def axis_grid(axis: str, n: int) -> np.ndarray:
     """The ``n`` tested values of a parameter: the task suite's test grid (else evenly spaced in its range).
 
     :param axis: ``"pole_mass"`` or ``"pole_length"``

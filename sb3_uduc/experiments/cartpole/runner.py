@@ -14,7 +14,7 @@ import numpy as np
 import torch
 
 from sb3_uduc.experiments.cartpole.config import AXES, ModelSpec, StudyConfig
-from sb3_uduc.experiments.cartpole.evaluation import evaluate_model, tested_values
+from sb3_uduc.experiments.cartpole.evaluation import axis_grid, evaluate_model
 from sb3_uduc.experiments.cartpole.report import print_summary, write_outputs
 from sb3_uduc.experiments.cartpole.training import build_ensemble, train_model
 
@@ -117,8 +117,8 @@ def run_study(cfg: StudyConfig, out: Path, console: Any = None) -> dict[str, Any
             if not spec.trained:
                 models[(spec, seed)] = build_ensemble(spec, cfg, seed).numpy_params()
         eval_jobs: list[tuple[Any, ...]] = []
-        grids = {ax: tested_values(ax, cfg.grid_points) for ax in AXES}
-        abl_grids = {ax: tested_values(ax, cfg.ablation_grid_points) for ax in AXES}
+        grids = {ax: axis_grid(ax, cfg.grid_points) for ax in AXES}
+        abl_grids = {ax: axis_grid(ax, cfg.ablation_grid_points) for ax in AXES}
         for spec in main_specs:
             for seed in cfg.seeds:
                 for ax, grid in grids.items():

@@ -31,8 +31,9 @@ import numpy as np
 from sb3_uduc.evaluation.paired import bootstrap_mean_ci
 from sb3_uduc.evaluation.robust_auc import robust_auc
 from sb3_uduc.experiments.cartpole.config import AXES, NOMINAL, ModelSpec
-from sb3_uduc.experiments.cartpole.evaluation import tested_values
-from sb3_uduc.experiments.cartpole_regime import RegimeStudyConfig, read_cells, regime_key
+from sb3_uduc.experiments.cartpole.evaluation import axis_grid
+from sb3_uduc.experiments.cartpole_regime.cells import read_cells
+from sb3_uduc.experiments.cartpole_regime.config import RegimeStudyConfig, regime_key
 
 __all__ = ["compute_tables", "write_report"]
 
@@ -51,7 +52,7 @@ def _seed_aucs(
     """axis -> seed -> Robust-AUC of that seed's curve (seeds with a missing cell left out)."""
     out: dict[str, dict[int, float]] = {}
     for axis in AXES:
-        values = tested_values(axis, points)
+        values = axis_grid(axis, points)
         out[axis] = {}
         for seed in seeds:
             keys = [f"eval/{regime}/{spec.key}/{seed}/{axis}/{float(v):.6g}" for v in values]
