@@ -45,7 +45,12 @@ def collect_rewards(
     return table
 
 
-def _spread(params: np.ndarray) -> dict[str, float]:
+def member_spread(params: np.ndarray) -> dict[str, float]:
+    """How far the members of one ensemble lie apart: min/max of each parameter and the std of its log.
+
+    :param params: ``[B, 2]`` members' ``(pole_mass, pole_length)``
+    :return: ``mass_min``, ``mass_max``, ``length_min``, ``length_max``, ``log_mass_std``, ``log_length_std``
+    """
     return {
         "mass_min": float(params[:, 0].min()),
         "mass_max": float(params[:, 0].max()),
@@ -95,7 +100,7 @@ def write_outputs(
             )
     _write_csv(out / "learned_params.csv", rows)
     for spec in main_specs:
-        stats = [_spread(models[(spec, s)]) for s in cfg.seeds]
+        stats = [member_spread(models[(spec, s)]) for s in cfg.seeds]
         summary["learned_params"][spec.method] = {
             k: float(np.mean([st[k] for st in stats])) for k in stats[0]
         } | {"mass_max_over_seeds": max(st["mass_max"] for st in stats)}

@@ -12,6 +12,7 @@ import torch
 
 from sb3_uduc.experiments.cartpole.config import AXES, ModelSpec
 from sb3_uduc.experiments.cartpole.evaluation import axis_grid, evaluate_model
+from sb3_uduc.experiments.cartpole.report import member_spread
 from sb3_uduc.experiments.cartpole.training import build_ensemble, train_model
 from sb3_uduc.experiments.cartpole_regime.config import RegimeStudyConfig, regime_key
 
@@ -61,17 +62,6 @@ def plan_cells(cfg: RegimeStudyConfig) -> tuple[dict[str, dict[str, Any]], dict[
     return train, evals
 
 
-def _spread(params: np.ndarray) -> dict[str, float]:
-    return {
-        "mass_min": float(params[:, 0].min()),
-        "mass_max": float(params[:, 0].max()),
-        "length_min": float(params[:, 1].min()),
-        "length_max": float(params[:, 1].max()),
-        "log_mass_std": float(np.log(params[:, 0]).std()),
-        "log_length_std": float(np.log(params[:, 1]).std()),
-    }
-
-
 def init_worker() -> None:
     """Worker process set-up: one torch thread."""
     torch.set_num_threads(1)
@@ -92,7 +82,9 @@ def run_cell(key: str, cell: dict[str, Any], params: list[list[float]] | None) -
     if key.startswith("train/"):
         res = train_model(spec, cfg, seed)
         p = np.asarray(res["params"], dtype=np.float64)
-        row.update(kind="train", params=p.tolist(), spread=_spread(p), train_returns=res["train_returns"])
+        row.update(
+            kind="train", params=p.tolist(), spread=member_spread(p), train_returns=res["train_returns"]
+        )
     else:
         arr = build_ensemble(spec, cfg, seed).numpy_params() if params is None else np.asarray(params)
         rewards = evaluate_model(arr, cell["axis"], cell["value"], cfg, seed, cell["episodes"])

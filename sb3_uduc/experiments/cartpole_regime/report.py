@@ -76,7 +76,9 @@ def _stats(per_seed: dict[int, float], n_expected: int) -> dict[str, Any]:
     }
 
 
-def _spread(rows: dict[str, dict[str, Any]], regime: str, spec: ModelSpec, seeds: tuple[int, ...]) -> dict:
+def _spread_of_seeds(
+    rows: dict[str, dict[str, Any]], regime: str, spec: ModelSpec, seeds: tuple[int, ...]
+) -> dict[str, float]:
     found = [rows[k]["spread"] for s in seeds if (k := f"train/{regime}/{spec.key}/{s}") in rows]
     if not found:
         return {}
@@ -112,7 +114,7 @@ def compute_tables(
                 for axis in AXES:
                     st = _stats(aucs[method][axis], len(cfg.seeds))
                     row.update({f"{axis}_{k}": v for k, v in st.items()})
-                row.update(_spread(rows, regime, spec, cfg.seeds) if spec.trained else {})
+                row.update(_spread_of_seeds(rows, regime, spec, cfg.seeds) if spec.trained else {})
                 regime_rows.append(row)
             if "uduc" not in aucs:
                 continue
@@ -145,7 +147,7 @@ def compute_tables(
                 for axis in AXES:
                     st = _stats(seed_aucs[axis], len(cfg.ablation_seeds))
                     row.update({f"{axis}_{k}": v for k, v in st.items()})
-                row.update(_spread(rows, regime, spec, cfg.ablation_seeds))
+                row.update(_spread_of_seeds(rows, regime, spec, cfg.ablation_seeds))
                 ablation_rows.append(row)
     return {"regime": regime_rows, "paired": paired_rows, "ablations": ablation_rows}
 
