@@ -85,6 +85,35 @@ def torch_threads(n: int | None) -> Iterator[None]:
         th.set_num_threads(before)
 
 
+def copy_for_timing(module: th.nn.Module) -> th.nn.Module:
+    """A deep copy of a policy network that leaves out what its last training step left in the autograd graph.
+
+    SB3's stochastic actors keep their last ``Normal`` and squashed Gaussian actions in ``action_dist``; after
+    a gradient step (e.g. CrossQ's delayed actor update, the last thing its ``train()`` does) these tensors
+    belong to the autograd graph, and ``copy.deepcopy`` refuses non-leaf tensors. They are rebuilt at every
+    forward pass, so the copy gets an ``action_dist`` without them and detached copies of any other non-leaf
+    tensor attribute; the original is not touched.
+
+    :param module: the actor or the critic
+    :return: the copy
+    """
+    memo: dict[int, Any] = {}
+    for sub in module.modules():
+        for value in vars(sub).values():
+            if isinstance(value, th.Tensor) and not value.is_leaf:
+                memo[id(value)] = value.detach().clone()
+        dist = getattr(sub, "action_dist", None)
+        if dist is not None and id(dist) not in memo:
+            clean = copy.copy(dist)
+            for name, value in vars(dist).items():
+                if isinstance(value, th.distributions.Distribution) or (
+                    isinstance(value, th.Tensor) and not value.is_leaf
+                ):
+                    setattr(clean, name, None)
+            memo[id(dist)] = clean
+    return copy.deepcopy(module, memo)
+
+
 def estimate_update_seconds(
     policy: Any, batch_size: int, fast: bool = True, repeats: int = 20, budget_s: float = 0.25
 ) -> float:
@@ -103,8 +132,8 @@ def estimate_update_seconds(
     :param budget_s: stop repeating after this many seconds
     :return: seconds per gradient step
     """
-    actor: Any = copy.deepcopy(policy.actor)
-    critic: Any = copy.deepcopy(policy.critic)
+    actor: Any = copy_for_timing(policy.actor)
+    critic: Any = copy_for_timing(policy.critic)
     device = next(actor.parameters()).device
     obs_shape = tuple(policy.observation_space.shape)
     act_shape = tuple(policy.action_space.shape)

@@ -132,3 +132,50 @@ def test_progress_bar_default_follows_the_zoo_entry(monkeypatch):
     assert plain.zoo_entry is None
     plain.learn(10)
     assert seen == [True, False, False]
+
+
+def test_estimate_copes_with_an_actor_left_in_the_autograd_graph():
+    """After a gradient step, an SB3 actor holds a Normal of non-leaf tensors (CrossQ's delayed actor update is
+    the last thing its train() does): copy.deepcopy refuses those, and a second learn() crashed in the
+    slow-run estimate. The copy goes without the distribution; the actor keeps it."""
+    model = SAC("MlpPolicy", "Pendulum-v1", policy_kwargs={"net_arch": [8]}, buffer_size=10)
+    obs = th.randn(4, 3)
+    model.actor.action_log_prob(obs)  # with grad, as in a training step
+    dist = model.actor.action_dist.distribution
+    assert not dist.loc.is_leaf
+    with pytest.raises(RuntimeError, match="graph leaves"):
+        import copy
+
+        copy.deepcopy(model.actor)
+    assert cpu.estimate_update_seconds(model.policy, 16) > 0
+    assert model.actor.action_dist.distribution is dist  # left as it was
+    copied = cpu.copy_for_timing(model.actor)
+    assert copied is not model.actor and copied.action_dist is not model.actor.action_dist
+    assert copied.action_dist.distribution is None and copied.action_dist.gaussian_actions is None
+    assert model.actor.action_dist.gaussian_actions is not None
+    params = dict(model.actor.named_parameters())
+    for name, p in copied.named_parameters():  # equal weights, not shared
+        assert th.equal(p, params[name]) and p.data_ptr() != params[name].data_ptr()
+
+
+def test_crossq_with_model_learns_twice():
+    pytest.importorskip("sb3_contrib")
+    from sb3_uduc.learners import get_learner
+
+    cls = get_learner("crossq").model_based_class()
+    kw = {
+        "gradient_steps": 3,  # CrossQ's policy_delay: the last step of every train() updates the actor
+        "learning_starts": 50,
+        "batch_size": 32,
+        "policy_kwargs": {"net_arch": [16, 16]},
+        "model_train_freq": 50,
+        "rollouts_per_step": 5,
+        "model_hidden": [16, 16],
+        "ensemble_size": 2,
+        "epoch_length": 100,
+        "rollout_schedule": [1, 2, 1, 1],
+    }
+    model = cls("MlpPolicy", "Pendulum-v1", seed=0, zoo_variant=None, **kw)
+    model.learn(120)
+    model.learn(30, reset_num_timesteps=False)
+    assert model.num_timesteps == 150
