@@ -172,6 +172,40 @@ def _run_pair(
     return rows, ratios
 
 
+def _write(
+    args: argparse.Namespace, summary: dict[str, Any], runs: list[dict[str, Any]], console: Console
+) -> dict[str, Any]:
+    """Write ``<out>/model_based_overhead*.json`` with the learners measured so far (after each learner).
+
+    :return: the result written
+    """
+    result = {
+        "env": args.env,
+        "variant": args.variant,
+        "steps": args.steps,
+        "learning_starts": args.learning_starts,
+        "seed": args.seed,
+        "threads": args.threads,
+        "malloc": args.malloc,
+        "sb3_update": bool(args.sb3_update),
+        "quick": bool(args.quick),
+        "load_avg_1min_at_end": os.getloadavg()[0],
+        "chunk": args.chunk,
+        "summary": summary,
+        "runs": runs,
+    }
+    out = Path(args.out)
+    out.mkdir(parents=True, exist_ok=True)
+    name = "model_based_overhead"
+    name += "_quick" if args.quick else ""
+    name += "_sb3_update" if args.sb3_update else ""
+    name += "_malloc_default" if args.malloc == "default" else ""
+    name += ".json"
+    (out / name).write_text(json.dumps(result, indent=2))
+    console.print(f"wrote {out / name}")
+    return result
+
+
 def main(argv: list[str] | None = None) -> dict[str, Any]:
     """Run the benchmark (see the module docstring).
 
@@ -282,6 +316,7 @@ def main(argv: list[str] | None = None) -> dict[str, Any]:
                 str(r["model_updates"]),
                 f"{ratio:.2f}x ({median:.2f}x)" if r["model_based"] else "",
             )
+        _write(args, summary, runs, console)  # a learner's numbers survive a later one's failure
     console.print(table)
     for name, s in summary.items():
         console.print(
@@ -289,31 +324,7 @@ def main(argv: list[str] | None = None) -> dict[str, Any]:
             f"total; median over {len(s['chunk_ratios'])} alternating chunks of {args.chunk} steps "
             f"{s['chunk_ratio_median']:.2f}x (range {s['chunk_ratio_range'][0]:.2f}-{s['chunk_ratio_range'][1]:.2f})"
         )
-    result = {
-        "env": args.env,
-        "variant": args.variant,
-        "steps": args.steps,
-        "learning_starts": args.learning_starts,
-        "seed": args.seed,
-        "threads": args.threads,
-        "malloc": args.malloc,
-        "sb3_update": bool(args.sb3_update),
-        "quick": bool(args.quick),
-        "load_avg_1min_at_end": os.getloadavg()[0],
-        "chunk": args.chunk,
-        "summary": summary,
-        "runs": runs,
-    }
-    out = Path(args.out)
-    out.mkdir(parents=True, exist_ok=True)
-    name = "model_based_overhead"
-    name += "_quick" if args.quick else ""
-    name += "_sb3_update" if args.sb3_update else ""
-    name += "_malloc_default" if args.malloc == "default" else ""
-    name += ".json"
-    (out / name).write_text(json.dumps(result, indent=2))
-    console.print(f"wrote {out / name}")
-    return result
+    return _write(args, summary, runs, console)
 
 
 if __name__ == "__main__":
