@@ -189,22 +189,37 @@ def test_l2_penalty_is_the_norm_not_its_square() -> None:
         l2_penalty([])
 
 
-def test_fdiv_regularizer_values_and_detached_others() -> None:
+@pytest.mark.parametrize("squash", ["none", "tanh"])
+def test_fdiv_regularizer_values_and_detached_others(squash: str) -> None:
     g = torch.Generator().manual_seed(2)
     means = torch.randn(3, 5, 2, generator=g, requires_grad=True)
-    reg = fdiv_regularizer(means, reduction="sum")
-    dist = ((means[:, None] - means[None]) ** 2).sum(-1).mean(-1)  # [k, j]
+    reg = fdiv_regularizer(means, reduction="sum", squash=squash)
+    s = torch.tanh(means) if squash == "tanh" else means
+    dist = ((s[:, None] - s[None]) ** 2).sum(-1).mean(-1)  # [k, j]
     for k in range(3):
         others = torch.stack([-dist[k, j] for j in range(3) if j != k])
         torch.testing.assert_close(reg[k], torch.logsumexp(others, dim=0))
-    reg_mean = fdiv_regularizer(means, reduction="mean")
-    dist_mean = ((means[:, None] - means[None]) ** 2).mean(-1).mean(-1)
+    reg_mean = fdiv_regularizer(means, reduction="mean", squash=squash)
+    dist_mean = ((s[:, None] - s[None]) ** 2).mean(-1).mean(-1)
     torch.testing.assert_close(reg_mean[0], torch.logsumexp(-dist_mean[0, 1:], dim=0))
     reg[0].backward()
     assert means.grad is not None
     assert float(means.grad[0].abs().sum()) > 0
     assert float(means.grad[1:].abs().sum()) == 0.0  # the other members are constants for member 0
     assert torch.equal(fdiv_regularizer(torch.zeros(1, 4, 2)), torch.zeros(1))
+
+
+def test_fdiv_regularizer_tanh_is_bounded_and_its_push_fades() -> None:
+    """The raw form tends to -min distance (unbounded); the default squashed form stays >= -4 and stops pushing."""
+    far = torch.stack([torch.full((4, 3), v) for v in (-1e4, 1e4, 3e4)]).requires_grad_(True)
+    raw = fdiv_regularizer(far, squash="none")
+    assert float(raw.max()) < -1e8  # the raw regularizer keeps rewarding distance
+    bounded = fdiv_regularizer(far, squash="tanh")
+    assert torch.isfinite(bounded).all() and float(bounded.min()) >= -4.0
+    bounded.sum().backward()
+    assert far.grad is not None and float(far.grad.abs().max()) < 1e-6  # saturated: no push left
+    with pytest.raises(ValueError, match="valid choices: tanh, none"):
+        fdiv_regularizer(far, squash="softmax")
 
 
 def test_uduc_float32_matches_direct_formula_at_realistic_scales() -> None:

@@ -310,6 +310,24 @@ def test_failed_cell_is_retried_on_rerun(tmp_path, monkeypatch):
     assert second.complete and second.n_ran == 1
 
 
+def test_folder_restored_from_committed_cells_resumes_without_the_finished_models(local_run, tmp_path):
+    """``cells.jsonl`` + ``sweep.json`` without the model zips (a committed ``docs/results/`` copy): models whose
+    evaluations are all recorded are not needed; a model that still has evaluations to run is."""
+    ref, _ = local_run
+    cfg = _tiny()
+    for name in ("cells.jsonl", "sweep.json"):
+        (tmp_path / name).write_bytes((ref / name).read_bytes())
+    again = run_sweep(cfg, tmp_path, backend="serial", progress=False)  # no models/ folder at all
+    assert again.complete and again.n_ran == 0
+    for name in OUTPUT_FILES:
+        assert (tmp_path / name).read_bytes() == (ref / name).read_bytes(), name
+    rows = (tmp_path / "cells.jsonl").read_text().splitlines()
+    dropped = next(i for i, x in enumerate(rows) if json.loads(x)["kind"] == "eval")
+    (tmp_path / "cells.jsonl").write_text("".join(x + "\n" for i, x in enumerate(rows) if i != dropped))
+    with pytest.raises(SweepMismatchError, match="is missing and some of its evaluation cells are not"):
+        run_sweep(cfg, tmp_path, backend="serial", progress=False)
+
+
 def test_resuming_with_other_settings_is_refused(local_run, tmp_path):
     cfg = _tiny(seeds=(0,), params=("pole_mass",))
     run_sweep(cfg, tmp_path, backend="serial", max_cells=1, progress=False)

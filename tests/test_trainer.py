@@ -150,6 +150,30 @@ def test_every_loss_and_bootstrap_mode_trains(loss: str, bootstrap: str) -> None
         assert info["regularizer"] != 0.0
 
 
+def test_fdiv_default_keeps_the_fit_where_the_raw_form_runs_away() -> None:
+    """Table 5's lambda = 0.01 on a 4-layer ensemble: the raw FDIV form pushes the members' means at the widened
+    inputs apart without bound and the fit on the data degrades; the default (tanh-squashed) form stays bounded
+    and fits (the walker_stand study's FDIV cell died of the raw form's infinite gradient norm)."""
+    rng = np.random.default_rng(0)
+    obs = rng.normal(size=(1000, 3)).astype(np.float32)
+    act = rng.uniform(-1, 1, (1000, 1)).astype(np.float32)
+    next_obs = (obs + 0.1 * np.sin(obs) * act).astype(np.float32)
+    reward = np.cos(obs[:, 0]).astype(np.float32)
+    result = {}
+    for squash in ("none", "tanh"):
+        torch.manual_seed(0)
+        ens = ProbabilisticEnsemble(3, 1, ensemble_size=5, hidden_sizes=(32, 32, 32, 32), device="cpu")
+        trainer = EnsembleTrainer(ens, loss="fdiv", reg_coef=0.01, lr=1e-3, seed=0, fdiv_squash=squash)
+        for _ in range(6):
+            info = trainer.fit(obs, act, next_obs, reward, max_steps=100)
+        result[squash] = info
+    assert result["none"]["regularizer"] < -50.0, result  # unbounded below: it keeps paying for distance
+    assert result["tanh"]["regularizer"] >= -4.0, result  # bounded below by -max distance (4)
+    assert result["tanh"]["holdout_mse"] < 0.5 * result["none"]["holdout_mse"], result
+    with pytest.raises(ValueError, match="fdiv_squash"):
+        EnsembleTrainer(_small(), loss="fdiv", fdiv_squash="clip")
+
+
 def test_uduc_without_self_regularization_trains() -> None:
     obs, act, next_obs, reward = _toy(300, seed=1)
     trainer = EnsembleTrainer(_small(), loss="uduc", reg_coef=1.0, self_regularization=False, seed=0)

@@ -20,6 +20,9 @@ LOSS_NAMES: tuple[str, ...] = ("nll", "l2", "fdiv", "uduc")
 #: Accepted values of the ``reduction`` argument (reduction over the output dimension ``D``).
 REDUCTIONS: tuple[str, ...] = ("mean", "sum")
 
+#: Accepted values of ``fdiv_regularizer(squash=...)``: the map applied to the means before their distance.
+FDIV_SQUASHES: tuple[str, ...] = ("tanh", "none")
+
 
 def _check_reduction(reduction: str) -> None:
     if reduction not in REDUCTIONS:
@@ -197,25 +200,41 @@ def l2_penalty(params: Iterable[Tensor], per_member: bool = False) -> Tensor:
     return squares.sqrt()
 
 
-def fdiv_regularizer(means: Tensor, reduction: str = "mean") -> Tensor:
+def fdiv_regularizer(means: Tensor, reduction: str = "mean", squash: str = "tanh") -> Tensor:
     """Diversity regularizer of the FDIV baseline (Tiulpin & Blaschko 2022), on mean predictions.
 
-    For member ``k``: ``log sum_{j != k} exp(-mean_m ||mu_k(x_m) - mu_j(x_m)||^2)`` with the other members'
+    For member ``k``: ``log sum_{j != k} exp(-mean_m ||s(mu_k(x_m)) - s(mu_j(x_m))||^2)`` with the other members'
     means detached (member ``k`` is pushed away from the others, not the other way round). Minimizing it
     increases the distance between member ``k``'s function and its closest other members on the points ``x_m``
     (in the FDIV baseline: inputs drawn from a widened Gaussian around the data).
 
+    ``s`` is ``squash``. The original is a classifier's term: it compares *softmax probabilities*, so its
+    distances are bounded (at most 2) and so is the regularizer. On a regression model's raw means the same
+    formula has no lower bound: ``logsumexp(-d)`` tends to ``-min_j d`` and its gradient grows with the distance,
+    so minimizing it drives the members' means at the widened inputs apart without limit. On walker_stand with
+    Table 5's ``lambda = 0.01`` the raw form reached distances of ~1e14 within 200 gradient steps and wrecked the
+    fit on the data (held-out MSE 0.95 -> 197), and a study cell died with an infinite gradient norm. The default
+    ``"tanh"`` is this project's translation of the softmax to regression: it compares ``tanh`` of the
+    (standardized) means, so every distance is at most 4 with ``reduction="mean"``, the regularizer is bounded
+    below, and the push fades once members disagree by more than a few target stds.
+
     :param means: member means at the same ``M`` points, ``[B, M, D]``.
     :param reduction: how the squared difference is combined over ``D``: ``"sum"`` (the squared Euclidean norm)
         or ``"mean"`` (per-dimension average, the same scale as the NLL with ``reduction="mean"``).
+    :param squash: ``"tanh"`` (bounded, the default) or ``"none"`` (the raw means: unbounded, kept to reproduce
+        the failure).
     :return: ``[B]``; zeros for a single-member ensemble (no other member to differ from).
     """
     _check_reduction(reduction)
+    if squash not in FDIV_SQUASHES:
+        raise ValueError(f"Unknown FDIV squash {squash!r}; valid choices: {', '.join(FDIV_SQUASHES)}")
     if means.dim() != 3:
         raise ValueError(f"means must be [B, M, D], got shape {tuple(means.shape)}")
     n_members = means.shape[0]
     if n_members < 2:
         return means.new_zeros(n_members)
+    if squash == "tanh":
+        means = torch.tanh(means)
     diff = means.unsqueeze(1) - means.detach().unsqueeze(0)  # [k, j, M, D]
     dist = _reduce(diff.square(), reduction).mean(dim=-1)  # [k, j]
     eye = torch.eye(n_members, dtype=torch.bool, device=means.device)

@@ -28,6 +28,7 @@ def minibatch_loss(
     nll_reduction: str,
     fdiv_noise_scale: float,
     generator: torch.Generator,
+    fdiv_squash: str = "tanh",
 ) -> tuple[Tensor, dict[str, Tensor]]:
     """Total loss (summed over members) of one mini-batch, and its per-member parts for logging.
 
@@ -42,6 +43,8 @@ def minibatch_loss(
     :param nll_reduction: reduction of the NLL over output dims (``"mean"`` or ``"sum"``).
     :param fdiv_noise_scale: FDIV inputs are drawn from ``N(0, scale^2)`` in normalized units.
     :param generator: random generator of the UDUC target samples and the FDIV inputs.
+    :param fdiv_squash: map applied to the means before the FDIV distance (see
+        :func:`~sb3_uduc.dynamics.losses.fdiv_regularizer`).
     :return: ``(total, stats)``: the scalar to minimize and ``[B]`` tensors ``loss``, ``nll``, ``regularizer``.
     """
     ens = ensemble
@@ -80,7 +83,7 @@ def minibatch_loss(
         elif loss == "fdiv":
             shape = (x.shape[-2], ens.in_dim)  # as many points as rows per member
             x_tilde = fdiv_noise_scale * torch.randn(shape, device=x.device, generator=generator)
-            reg_b = fdiv_regularizer(ens(x_tilde)[0], reduction=nll_reduction)
+            reg_b = fdiv_regularizer(ens(x_tilde)[0], reduction=nll_reduction, squash=fdiv_squash)
             extra = reg_coef * reg_b
             reg_value = reg_b.detach()
         else:

@@ -29,7 +29,7 @@ from torch import Tensor
 from sb3_uduc.dynamics.ensemble import ProbabilisticEnsemble
 from sb3_uduc.dynamics.epoch_loop import round_metrics, run_epochs
 from sb3_uduc.dynamics.holdout import EarlyStopping, holdout_r2, holdout_scores
-from sb3_uduc.dynamics.losses import LOSS_NAMES, REDUCTIONS
+from sb3_uduc.dynamics.losses import FDIV_SQUASHES, LOSS_NAMES, REDUCTIONS
 from sb3_uduc.dynamics.normalization import ArrayOrTensor
 from sb3_uduc.dynamics.objective import minibatch_loss
 from sb3_uduc.dynamics.reg_coef import FALLBACK_REG_COEF, default_reg_coef
@@ -110,6 +110,9 @@ class EnsembleTrainer:
     :param num_elites: number of elite members kept for random-member prediction (``None``: all).
     :param bootstrap: ``"weights"``, ``"resample"`` or ``"none"`` (see above).
     :param fdiv_noise_scale: FDIV inputs are drawn from ``N(data mean, (scale * data std)^2)``.
+    :param fdiv_squash: map applied to the (standardized) means before the FDIV distance: ``"tanh"`` (bounded,
+        the default) or ``"none"`` (the raw means; unbounded below, it diverges on walker_stand; see
+        :func:`~sb3_uduc.dynamics.losses.fdiv_regularizer`).
     :param holdout_metric: early-stopping score, ``"mse"`` of the mean or ``"nll"``.
     :param max_grad_norm: clip the global gradient norm (``None``: no clipping, the norm is still logged).
     :param target_normalization: standardize the regression targets per output dimension (mean and std of the
@@ -145,6 +148,7 @@ class EnsembleTrainer:
         num_elites: int | None = None,
         bootstrap: str = "weights",
         fdiv_noise_scale: float = 5.0,
+        fdiv_squash: str = "tanh",
         holdout_metric: str = "mse",
         max_grad_norm: float | None = None,
         target_normalization: bool = True,
@@ -160,6 +164,7 @@ class EnsembleTrainer:
         _check_choice("target_update", target_update, TARGET_UPDATE_MODES)
         _check_choice("bootstrap", bootstrap, BOOTSTRAP_MODES)
         _check_choice("holdout_metric", holdout_metric, HOLDOUT_METRICS)
+        _check_choice("fdiv_squash", fdiv_squash, FDIV_SQUASHES)
         if reg_coef is None:
             reg_coef = default_reg_coef(task, loss) if task is not None else FALLBACK_REG_COEF[loss]
         if loss == "nll" and reg_coef != 0:
@@ -196,6 +201,7 @@ class EnsembleTrainer:
         self.num_elites = num_elites
         self.bootstrap = bootstrap
         self.fdiv_noise_scale = float(fdiv_noise_scale)
+        self.fdiv_squash = fdiv_squash
         self.holdout_metric = holdout_metric
         self.max_grad_norm = max_grad_norm
         self.target_normalization = bool(target_normalization)
@@ -226,6 +232,7 @@ class EnsembleTrainer:
             self_regularization=self.self_regularization,
             nll_reduction=self.nll_reduction,
             fdiv_noise_scale=self.fdiv_noise_scale,
+            fdiv_squash=self.fdiv_squash,
             generator=self.generator,
         )
 

@@ -12,6 +12,7 @@ import contextlib
 import json
 from collections.abc import Iterator
 from pathlib import Path
+from typing import Any
 
 from sb3_uduc.evaluation.atomic_files import atomic_write_text
 from sb3_uduc.evaluation.cell_store import CellStore
@@ -35,7 +36,8 @@ def check_folder(out: Path, plan: SweepPlan, store: CellStore) -> None:
     :param plan: the sweep plan
     :param store: the folder's finished cells
     :raises SweepMismatchError: when the folder's fingerprint, a finished training cell's hyperparameters or
-        DR ranges differ from the plan's, or a finished training cell's model file is missing
+        DR ranges differ from the plan's, or a finished training cell's model file is missing while some of its
+        evaluation cells are not finished
     """
     meta_path = out / "sweep.json"
     fp = sweep_fingerprint(plan)
@@ -69,13 +71,25 @@ def check_folder(out: Path, plan: SweepPlan, store: CellStore) -> None:
                 f"{out}: training cell {key} was trained with other DR ranges (folder: "
                 f"{row.get('randomize')}, now: {payload.get('randomize')}); use a new --out folder"
             )
-        if not (out / row["model"]).is_file():
+        if not (out / row["model"]).is_file() and _needs_model(plan, store, payload):
             raise SweepMismatchError(
-                f"{out}: training cell {key} is recorded as finished but {row['model']} is missing; "
-                "restore it or delete its line from cells.jsonl"
+                f"{out}: training cell {key} is recorded as finished but {row['model']} is missing and "
+                "some of its evaluation cells are not; restore it or delete its line from cells.jsonl"
             )
     meta = {"fingerprint": fp, "config": plan.config.to_dict(), "hyperparams": effective_hyperparams(plan)}
     atomic_write_text(meta_path, json.dumps(meta, indent=2, sort_keys=True) + "\n")
+
+
+def _needs_model(plan: SweepPlan, store: CellStore, train_payload: dict[str, Any]) -> bool:
+    """Whether an evaluation cell of this sweep still needs the model a finished training cell saved.
+
+    A folder restored from committed cells (``cells.jsonl`` without the model zips, e.g. ``docs/results/``) can
+    then be resumed: models whose evaluations are all recorded are not needed again.
+    """
+    algo, seed = train_payload["algo"], train_payload["seed"]
+    return any(
+        p["algo"] == algo and p["seed"] == seed and key not in store.rows for key, p in plan.evals.items()
+    )
 
 
 class SweepLockedError(RuntimeError):
