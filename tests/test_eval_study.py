@@ -3,6 +3,7 @@ study presets, paired statistics, the 10%-quantile reading, training curves and 
 
 from __future__ import annotations
 
+import importlib.metadata
 import io
 import json
 import shutil
@@ -19,6 +20,7 @@ from sb3_uduc.evaluation.aggregate import (
 )
 from sb3_uduc.evaluation.algorithm_hyperparams import resolve_hyperparams, zoo_entry
 from sb3_uduc.evaluation.algorithms import ALGORITHMS
+from sb3_uduc.evaluation.cells import VERSIONED_PACKAGES
 from sb3_uduc.evaluation.cli import build_parser, main
 from sb3_uduc.evaluation.paired import bootstrap_mean_ci, paired_differences
 from sb3_uduc.evaluation.plan import effective_hyperparams, make_plan
@@ -342,6 +344,9 @@ def test_training_cells_record_nominal_return_and_curve(tiny_sweep):
         curve = row["train_curve"]
         assert curve["timesteps"] == [100, 200] and [len(r) for r in curve["rewards"]] == [1, 1]
         assert 0.0 <= row["eval_s"] <= row["wall_s"]
+        versions = row["versions"]  # the install that computed it (cells of one study span sessions)
+        assert set(versions) == set(VERSIONED_PACKAGES)
+        assert versions["mujoco"] == importlib.metadata.version("mujoco") and versions["sb3-uduc"]
     # common random numbers: the same seeds for every algorithm of a training seed, other seeds per seed
     assert trains[("nll", 0)]["nominal_seed"] == trains[("sac", 0)]["nominal_seed"]
     assert trains[("nll", 0)]["train_curve"]["seed"] == trains[("sac", 0)]["train_curve"]["seed"]

@@ -38,7 +38,14 @@ from sb3_uduc.evaluation.episodes import (
     make_train_env,
 )
 
-__all__ = ["init_worker", "run_cell", "run_eval_cell", "run_train_cell"]
+__all__ = [
+    "VERSIONED_PACKAGES",
+    "init_worker",
+    "package_versions",
+    "run_cell",
+    "run_eval_cell",
+    "run_train_cell",
+]
 
 _WORKER_READY = False
 # Loaded models of this worker process: evaluation cells of the same (algo, seed) reuse them.
@@ -77,6 +84,38 @@ def init_worker(watch_parent: bool = False) -> None:
     import sb3_uduc  # noqa: F401  (registers the UDUC/... IDs)
 
     _WORKER_READY = True
+
+
+#: Packages whose version can change a cell's numbers (physics, learner, numerics), recorded in training rows.
+VERSIONED_PACKAGES: tuple[str, ...] = (
+    "sb3-uduc",
+    "mujoco",
+    "dm-control",
+    "torch",
+    "stable-baselines3",
+    "gymnasium",
+    "shimmy",
+    "numpy",
+)
+
+
+def package_versions() -> dict[str, str | None]:
+    """The installed versions of :data:`VERSIONED_PACKAGES` (``None`` for one that is not installed).
+
+    Training rows record them (``versions``): cells of one study computed in several sessions may run on
+    different installs, and a MuJoCo or torch upgrade can change the numbers.
+
+    :return: package name -> version
+    """
+    from importlib import metadata
+
+    out: dict[str, str | None] = {}
+    for name in VERSIONED_PACKAGES:
+        try:
+            out[name] = metadata.version(name)
+        except metadata.PackageNotFoundError:
+            out[name] = None
+    return out
 
 
 def run_train_cell(payload: Mapping[str, Any]) -> dict[str, Any]:
@@ -154,6 +193,7 @@ def run_train_cell(payload: Mapping[str, Any]) -> dict[str, Any]:
         **nominal,
         "wall_s": round(time.perf_counter() - start, 3),
         "eval_s": round(eval_s, 3),
+        "versions": package_versions(),
     }
     if curve is not None:
         row["train_curve"] = curve.record()
