@@ -27,8 +27,8 @@ def minibatch_loss(
     self_regularization: bool,
     nll_reduction: str,
     fdiv_noise_scale: float,
+    fdiv_squash: str,
     generator: torch.Generator,
-    fdiv_squash: str = "tanh",
 ) -> tuple[Tensor, dict[str, Tensor]]:
     """Total loss (summed over members) of one mini-batch, and its per-member parts for logging.
 
@@ -42,9 +42,9 @@ def minibatch_loss(
     :param self_regularization: include each member's own target sample in its UDUC contrast set.
     :param nll_reduction: reduction of the NLL over output dims (``"mean"`` or ``"sum"``).
     :param fdiv_noise_scale: FDIV inputs are drawn from ``N(0, scale^2)`` in normalized units.
-    :param generator: random generator of the UDUC target samples and the FDIV inputs.
     :param fdiv_squash: map applied to the means before the FDIV distance (see
         :func:`~sb3_uduc.dynamics.losses.fdiv_regularizer`).
+    :param generator: random generator of the UDUC target samples and the FDIV inputs.
     :return: ``(total, stats)``: the scalar to minimize and ``[B]`` tensors ``loss``, ``nll``, ``regularizer``.
     """
     ens = ensemble
