@@ -155,6 +155,18 @@ def test_default_preset_is_the_cpu_protocol_on_all_walker_parameters():
     assert cfg.train_eval_freq > 0 and cfg.nominal_episodes == 10
 
 
+def test_default_cells_are_the_study_seed0_cells():
+    # RESULTS.md and docs/sweep.md time the default by the study's seed-0 cells: that holds only while the
+    # default's payloads are exactly the study's (same training and evaluation settings).
+    default, study = make_plan(make_config("default")), make_plan(make_config("study"))
+    assert set(default.train) == {"train/nll/0", "train/uduc/0", "train/sac/0"}
+    for cells, study_cells in ((default.train, study.train), (default.evals, study.evals)):
+        for key, payload in cells.items():
+            assert json.dumps(payload, sort_keys=True, default=str) == json.dumps(
+                study_cells[key], sort_keys=True, default=str
+            ), key
+
+
 def test_study_preset():
     cfg = make_config("study")
     plan = make_plan(cfg)
@@ -170,7 +182,9 @@ def test_help_states_the_estimates_and_the_new_paths():
     for word in (
         "--config study",
         "about 50 min",
+        "about 2.5 h",
         "about 5 h",
+        "about 14 h",
         "estimate",
         "--report-only",
         "--quick",

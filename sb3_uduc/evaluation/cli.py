@@ -36,7 +36,7 @@ def _default_help() -> str:
 
     return (
         "Without options this runs the DEFAULT sweep (--config default; "
-        f"{PRESET_ESTIMATES['default']}; not yet timed end to end): walker_stand, algorithms nll (MBPO), "
+        f"{PRESET_ESTIMATES['default']}; not yet timed as one command): walker_stand, algorithms nll (MBPO), "
         "uduc (MBPO+UDUC) and sac (model-free SAC at 1 gradient step per env step), 1 seed, the CPU zoo entry "
         "(UDUC/WalkerStand-v0@cpu: 2x256 SAC nets, 10 updates per step for the model-based learners, 2e4 "
         "steps), all four parameters x 10 values (linspace over Table 1's test ranges) x 10 episodes, nominal "

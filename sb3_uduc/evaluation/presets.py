@@ -94,25 +94,29 @@ PRESETS: dict[str, dict[str, Any]] = {
     },
 }
 
-#: Estimated wall time of the walker presets on 2 cores with 2 workers (not measured end to end). From the
-#: sample-efficiency runs on ``UDUC/WalkerStand-v0@cpu`` (2e4 steps, one core each): a SACWithModel cell
-#: about 40 min, a SAC cell (1 update/step) about 4 min; one 1000-step walker episode about 0.6 s (measured
-#: with the 2x256 policy on a loaded core), 10 nominal + 10 x 5 training-curve episodes per training cell.
+#: Wall time of the walker presets on 2 cores with 2 workers. None has been timed as one command; their cells
+#: have: the default's 123 cells are the ``study``'s seed-0 cells of nll, uduc and sac (same settings), and the
+#: study records every cell's ``wall_s``. Per cell, on the 2026-12-15 host shared with 2-5 other jobs: a
+#: SACWithModel training cell 51-74 min (about 40 min of one core), a SAC cell 7 min, an evaluation cell
+#: (10 episodes) 8-11 s; on the 2026-12-21 host, whose GEMM was about 4x slower per core: 130-135 min, 13 min
+#: and 16-21 s. The host decides: compare ``benchmarks/sac_update.py`` with BENCHMARKS.md before a long run.
 PRESET_ESTIMATES: dict[str, str] = {
     "default": (
-        "about 50 min on 2 cores (estimate: 2x40 min SACWithModel + 4 min SAC training, in parallel about "
-        "44 min; 1200 evaluation episodes of ~0.6 s, about 6 min on 2 workers)"
+        "about 50 min on 2 idle cores of a host like the 2026-12-15 one, about 2.5 h where GEMM is 4x slower "
+        "(estimate from its cells' measured times in the study: the nll and uduc training cells in parallel, "
+        "72 and 51 min beside other jobs on 12-15, 135 and 130 min on 12-21, then SAC 7-13 min and 120 "
+        "evaluation cells of 8-21 s on 2 workers)"
     ),
     "study": (
-        "about 5 h on 2 cores (estimate: 12 SACWithModel cells x 40 min + 3 SAC cells x 4 min = 8.2 h of "
-        "training on one core, 6000 evaluation episodes ~1 h, 15 x 60 training-time episodes ~10 min: "
-        "~9.4 core-hours on 2 workers; assumes l2/fdiv train as fast as nll)"
+        "about 5 h on 2 idle cores of a host like the 2026-12-15 one, about 14 h where GEMM is 4x slower "
+        "(estimate from the measured cells: 12 SACWithModel cells of ~40 min of one core, ~2 h on the slow "
+        "host, 3 SAC cells of 7-13 min, 600 evaluation cells of 8-21 s; resumable across sessions)"
     ),
     "dr": (
-        "about 5 h on 2 cores (estimate: 12 SACWithModel cells x 40 min + 6 SAC cells x 4 min = 8.4 h of "
-        "training on one core -- the DR resets add ~20 x 2 ms per run --, 7200 evaluation episodes ~1.2 h, "
-        "18 x 60 training-time episodes ~11 min: ~9.8 core-hours on 2 workers; about half, ~2.5 h, when the "
-        "sac/nll/uduc cells of a finished study are copied into the folder first: they are reused)"
+        "about 5 h on 2 idle cores of a host like the 2026-12-15 one, about 14 h where GEMM is 4x slower "
+        "(estimate: 12 SACWithModel cells and 6 SAC cells as in the study -- the DR resets add ~20 x 2 ms per "
+        "run --, 720 evaluation cells); about half when the sac/nll/uduc cells of a finished study are copied "
+        "into the folder first: they are reused"
     ),
 }
 
