@@ -39,7 +39,7 @@ install:
 	python3 -m venv $(VENV)
 	$(PIP) install --upgrade pip
 	$(PIP) install torch==2.13.0 $(if $(TORCH_INDEX_URL),--index-url $(TORCH_INDEX_URL))
-	$(PIP) install -e ".[dev]"
+	$(PIP) install -e ".[dev]" -c constraints.txt
 
 test:
 	$(PY) -m pytest -m "not slow" -x -q --timeout=900

@@ -67,3 +67,31 @@ def test_wheel_contains_the_yaml_without_setuptools_warnings(tmp_path):
     assert "sb3_uduc/py.typed" in names
     assert "sb3_uduc/envs/specs/task_spec.py" in names
     assert not any(n.startswith("tests/") for n in names)
+
+
+def test_constraints_pin_versions_that_the_metadata_allows():
+    # `make install` pins the physics / SB3 stack (constraints.txt) so that a study spanning sessions keeps its
+    # numbers; every pin must lie inside setup.cfg's range, or a fresh install would fail to resolve.
+    from packaging.requirements import Requirement
+    from packaging.utils import canonicalize_name
+
+    cfg = configparser.ConfigParser()
+    cfg.read(REPO / "setup.cfg")
+    ranges = {}
+    for line in cfg["options"]["install_requires"].split("\n"):
+        if line.strip():
+            req = Requirement(line.strip())
+            ranges[canonicalize_name(req.name)] = req.specifier
+    pins = [
+        Requirement(line.strip())
+        for line in (REPO / "constraints.txt").read_text().splitlines()
+        if line.strip() and not line.startswith("#")
+    ]
+    assert {canonicalize_name(p.name) for p in pins} >= {"mujoco", "dm-control", "stable-baselines3", "numpy"}
+    for pin in pins:
+        (spec,) = pin.specifier
+        assert spec.operator == "==", pin
+        name = canonicalize_name(pin.name)
+        if name in ranges:
+            assert ranges[name].contains(spec.version), f"{pin} outside setup.cfg's {name}{ranges[name]}"
+    assert "-c constraints.txt" in (REPO / "Makefile").read_text()
