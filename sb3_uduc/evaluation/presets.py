@@ -98,13 +98,13 @@ PRESETS: dict[str, dict[str, Any]] = {
 #: have: the default's 123 cells are the ``study``'s seed-0 cells of nll, uduc and sac (same settings), and the
 #: study records every cell's ``wall_s``. Per cell, on the 2026-12-15 host shared with 2-5 other jobs: a
 #: SACWithModel training cell 51-74 min (about 40 min of one core), a SAC cell 7 min, an evaluation cell
-#: (10 episodes) 8-11 s; on the 2026-12-21 host, whose GEMM was about 4x slower per core: 130-135 min, 13 min
+#: (10 episodes) 8-11 s; on the 2026-12-21/22 host, whose GEMM was about 4x slower per core: 130-156 min, 13 min
 #: and 16-21 s. The host decides: compare ``benchmarks/sac_update.py`` with BENCHMARKS.md before a long run.
 PRESET_ESTIMATES: dict[str, str] = {
     "default": (
         "about 50 min on 2 idle cores of a host like the 2026-12-15 one, about 2.5 h where GEMM is 4x slower "
         "(estimate from its cells' measured times in the study: the nll and uduc training cells in parallel, "
-        "72 and 51 min beside other jobs on 12-15, 135 and 130 min on 12-21, then SAC 7-13 min and 120 "
+        "72 and 51 min beside other jobs on 12-15, 130-156 min on 12-21/22, then SAC 7-13 min and 120 "
         "evaluation cells of 8-21 s on 2 workers)"
     ),
     "study": (
