@@ -128,3 +128,84 @@ def test_sb3_evaluate_policy_runs_the_planner() -> None:
 def test_bad_configuration_raises(kwargs) -> None:
     with pytest.raises(ValueError):
         CEMPlanner(_TargetModel(), **kwargs)
+
+
+def _loop_returns(model, obs, actions, member_idx, deterministic, terminate):
+    """The step-by-step rollout the planner runs without a fused model: predict() once per horizon step."""
+    state, returns = obs, torch.zeros(obs.shape[0])
+    alive = torch.ones(obs.shape[0], dtype=torch.bool)
+    for t in range(actions.shape[1]):
+        state, reward = model.predict(
+            state, actions[:, t], member_idx=member_idx[t], deterministic=deterministic
+        )
+        if terminate:
+            returns += reward * alive
+            alive &= ~cartpole_terminated(state)
+        else:
+            returns += reward
+    return returns, state
+
+
+@pytest.mark.parametrize("terminate", [True, False])
+def test_fused_rollout_equals_the_step_loop_bit_for_bit(terminate: bool) -> None:
+    gen = torch.Generator().manual_seed(0)
+    model = CartpolePhysicsEnsemble([0.05, 0.1, 0.4, 2.0], [0.3, 0.8, 1.0, 2.5], learnable=False)
+    n, horizon = 3000, 12
+    obs = (torch.rand((n, 4), generator=gen) - 0.5) * torch.tensor([2.0, 2.0, 0.3, 2.0])
+    actions = torch.rand((n, horizon, 1), generator=gen) * 3 - 1.5  # beyond the actuator limit too
+    member_idx = torch.randint(4, (horizon, n), generator=gen)
+    fused, fused_state = model.sequence_returns(
+        obs, actions, deterministic=True, terminate=terminate, member_idx=member_idx
+    )
+    loop, loop_state = _loop_returns(model, obs, actions, member_idx, deterministic=True, terminate=terminate)
+    assert torch.equal(fused_state, loop_state)
+    assert torch.equal(fused, loop)
+    assert 0 < fused.mean() < horizon  # some particles fall, some stay up: the count is exercised
+
+
+def test_fused_rollout_samples_the_same_noise_and_members_as_the_loop() -> None:
+    # Same generator state -> the same noise draws step by step (members given): equal bit for bit.
+    model = CartpolePhysicsEnsemble([0.1, 0.3], [1.0, 1.5], noise_std=0.05, learnable=False)
+    n, horizon = 2000, 8
+    obs = torch.zeros((n, 4))
+    actions = torch.rand((n, horizon, 1), generator=torch.Generator().manual_seed(1)) * 2 - 1
+    member_idx = torch.randint(2, (horizon, n), generator=torch.Generator().manual_seed(2))
+    _, fused_state = model.sequence_returns(
+        obs, actions, member_idx=member_idx, generator=torch.Generator().manual_seed(3)
+    )
+    gen = torch.Generator().manual_seed(3)
+    state = obs
+    for t in range(horizon):
+        state, _ = model.predict(state, actions[:, t], member_idx=member_idx[t], generator=gen)
+    assert torch.equal(fused_state, state)
+    # with the members drawn inside, each row and step gets a uniformly random member: one step from rest
+    # under a full push lands on one of the two members' next states, each about half of the time
+    push = torch.ones((n, 1, 1))
+    _, one_step = model.sequence_returns(
+        obs, push, deterministic=True, generator=torch.Generator().manual_seed(4)
+    )
+    first = model.predict(obs[:1], push[:1, 0], member_idx=torch.tensor([0]), deterministic=True)[0]
+    second = model.predict(obs[:1], push[:1, 0], member_idx=torch.tensor([1]), deterministic=True)[0]
+    is_first = (one_step == first).all(dim=1)
+    assert torch.all(is_first | (one_step == second).all(dim=1))
+    assert abs(is_first.float().mean().item() - 0.5) < 0.05
+
+
+def test_planner_uses_the_fused_rollout_only_where_it_is_the_same_computation() -> None:
+    model = CartpolePhysicsEnsemble.single(3)
+    assert CEMPlanner(model, termination_fn=cartpole_terminated)._fused
+    assert CEMPlanner(model)._fused  # no termination: the fused rollout counts every upright step
+    assert not CEMPlanner(model, termination_fn=cartpole_terminated, fused=False)._fused
+    assert not CEMPlanner(model, termination_fn=lambda s: s[..., 0] > 1.0)._fused  # another region
+    assert not CEMPlanner(_TargetModel())._fused  # a model without sequence_returns
+    fused = CEMPlanner(model, termination_fn=cartpole_terminated, population=200, particles=4, seed=0)
+    loop = CEMPlanner(
+        model, termination_fn=cartpole_terminated, population=200, particles=4, seed=0, fused=False
+    )
+    obs = torch.tensor([[0.0, 0.0, 0.05, 0.0]])
+    actions = torch.rand((1, 200, 15, 1), generator=torch.Generator().manual_seed(0)) * 2 - 1
+    a, b = fused.evaluate_sequences(obs, actions), loop.evaluate_sequences(obs, actions)
+    assert a.shape == b.shape == (1, 200)
+    # the same distribution through other draws: the scores of the 200 sequences agree closely
+    assert torch.corrcoef(torch.stack([a[0], b[0]]))[0, 1] > 0.9
+    assert (a - b).abs().mean() < 0.5

@@ -6,7 +6,8 @@ over ``particles`` trajectories (trajectory sampling: every particle draws a *ra
 step* and samples the next state from that member's Gaussian), and refitting the Gaussian to the top
 ``elite_ratio`` fraction; the executed action is the first step of the final mean (Algorithm 2 line 15).
 Everything is one batched torch computation over ``envs x population x particles`` (no Python loop over
-candidates or particles).
+candidates or particles). A model may also offer a fused ``sequence_returns`` (the whole horizon in one call;
+the cart-pole physics ensemble does, about 2x faster); the planner then uses it (``fused``).
 
 Choices where Algorithm 2 is silent (all constructor options):
 
@@ -75,6 +76,11 @@ class CEMPlanner:
     :param deterministic_model: use the members' means instead of sampling their Gaussians
     :param warm_start: shift the previous mean as the next step's initial mean (else restart from the middle)
     :param seed: seed of the planner's own torch generator (sampling of actions, members and noise)
+    :param fused: score the sequences with the model's fused ``sequence_returns(obs, actions, use_target,
+        deterministic, generator, terminate)`` when it has one (the cart-pole physics ensemble does) and
+        ``termination_fn`` is ``None`` or the model's own ``termination_fn``; else (or with ``False``) step
+        ``predict`` once per horizon step. Both sample the same distribution; the draws come in another
+        order, so a seed gives other (equally valid) plans on the two paths.
     """
 
     def __init__(
@@ -94,6 +100,7 @@ class CEMPlanner:
         deterministic_model: bool = False,
         warm_start: bool = True,
         seed: int | None = None,
+        fused: bool = True,
     ) -> None:
         for name, value in (
             ("action_dim", action_dim),
@@ -131,6 +138,10 @@ class CEMPlanner:
         else:
             self.generator.manual_seed(int(seed))
         self._plans: torch.Tensor | None = None  # [n_envs, H, A] warm-start means
+        # The model's fused rollout, where it computes exactly what the step loop would: same termination.
+        self._fused = bool(fused) and callable(getattr(model, "sequence_returns", None))
+        if self._fused and termination_fn is not None:
+            self._fused = termination_fn is getattr(model, "termination_fn", None)
 
     def reset(self, env_indices: np.ndarray | None = None) -> None:
         """Forget the warm-start plans (all, or those of ``env_indices``).
@@ -159,6 +170,16 @@ class CEMPlanner:
         p = self.particles
         state = obs[:, None, None, :].expand(n_envs, n_cand, p, obs.shape[-1]).reshape(-1, obs.shape[-1])
         acts = actions[:, :, None].expand(n_envs, n_cand, p, horizon, act_dim).reshape(-1, horizon, act_dim)
+        if self._fused:
+            returns, _ = self.model.sequence_returns(  # type: ignore[attr-defined]
+                state,
+                acts,
+                use_target=self.use_target,
+                deterministic=self.deterministic_model,
+                generator=self.generator,
+                terminate=self.termination_fn is not None,
+            )
+            return returns.view(n_envs, n_cand, p).mean(dim=-1)
         returns = torch.zeros(state.shape[0])
         alive = torch.ones(state.shape[0], dtype=torch.bool)
         for t in range(horizon):  # the horizon is sequential; everything else is batched

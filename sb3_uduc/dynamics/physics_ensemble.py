@@ -20,11 +20,18 @@ import torch
 from torch import nn
 
 from sb3_uduc.envs.cartpole import (
+    CART_MASS,
+    DT,
+    FORCE_MAG,
+    GRAVITY,
     NOISE_STD,
     NOMINAL_POLE_LENGTH,
     NOMINAL_POLE_MASS,
+    THETA_THRESHOLD,
+    X_THRESHOLD,
     cartpole_reward,
     cartpole_step,
+    cartpole_terminated,
     validate_cartpole_params,
 )
 
@@ -42,6 +49,8 @@ class CartpolePhysicsEnsemble(nn.Module):
 
     obs_dim = 4
     act_dim = 1
+    #: the region where the task terminates; :meth:`sequence_returns` applies it without a callback
+    termination_fn = staticmethod(cartpole_terminated)
     target_log_mass: torch.Tensor
     target_log_length: torch.Tensor
     logvar: torch.Tensor
@@ -218,3 +227,65 @@ class CartpolePhysicsEnsemble(nn.Module):
             noise = self.noise_std * torch.randn(obs.shape[::-1], generator=generator, dtype=obs.dtype).T
         next_obs = cartpole_step(obs, actions, m_all[member_idx], l_all[member_idx], noise)
         return next_obs, cartpole_reward(next_obs)
+
+    @torch.no_grad()
+    def sequence_returns(
+        self,
+        obs: torch.Tensor,
+        actions: torch.Tensor,
+        use_target: bool = False,
+        deterministic: bool = False,
+        generator: torch.Generator | None = None,
+        terminate: bool = True,
+        member_idx: torch.Tensor | None = None,
+    ) -> tuple[torch.Tensor, torch.Tensor]:
+        """Predicted returns of action sequences: :meth:`predict` applied ``H`` times, fused (the CEM's hot loop).
+
+        The same trajectory sampling as calling :meth:`predict` once per step (a uniformly random member per
+        row and step, then that member's Gaussian), in one pass that keeps the four state components as
+        contiguous rows, gathers each step's per-member constants by ``index_select`` and draws every step's
+        members in one call: on the CEM of Table 6 (10,000 rows) a control step runs about 1.6x faster than with
+        the step-by-step loop (``benchmarks/cem_rollout.py``). Only the
+        order of the random draws differs (all members first, then each step's noise), so for a given
+        ``member_idx`` and ``deterministic=True`` it equals the loop bit for bit (a test pins this).
+
+        :param obs: ``[N, 4]`` start states
+        :param actions: ``[N, H, 1]`` action sequences
+        :param use_target: roll out the target parameters
+        :param deterministic: use the members' means (no process noise)
+        :param generator: torch generator of the member draws and the noise
+        :param terminate: count the reward 1 only while the particle has not yet left the upright region
+            (the task terminates there: :attr:`termination_fn`); ``False`` counts every upright step
+        :param member_idx: ``[H, N]`` member of each row at each step; ``None`` draws them uniformly
+        :return: ``([N] returns, [N, 4] final states)``
+        """
+        n, horizon = obs.shape[0], actions.shape[1]
+        if actions.shape != (n, horizon, 1) or obs.shape != (n, 4):
+            raise ValueError(
+                f"need obs [N, 4] and actions [N, H, 1], got {tuple(obs.shape)}, {tuple(actions.shape)}"
+            )
+        mass, length = self.params(use_target)
+        half = length * 0.5
+        # per-member constants, gathered per step: the very operands cartpole_step computes per row
+        consts = torch.stack([mass, half, CART_MASS + mass, mass * half])  # [4, B]
+        if member_idx is None:
+            member_idx = torch.randint(self.ensemble_size, (horizon, n), generator=generator)
+        force = FORCE_MAG * actions[..., 0].clamp(-1.0, 1.0).T.contiguous()  # [H, N]
+        state = obs.T.contiguous()  # [4, N]: each component a contiguous row
+        x_dot, theta, theta_dot = state[1], state[2], state[3]
+        limits = torch.tensor([[X_THRESHOLD], [THETA_THRESHOLD]], dtype=obs.dtype)
+        upright = torch.empty((horizon, n), dtype=torch.bool)  # upright[t]: (still) upright after step t
+        for t in range(horizon):  # the horizon is sequential; the rows are one batch
+            m, h, total, pml = consts.index_select(1, member_idx[t]).unbind(0)
+            sin, cos = torch.sin(theta), torch.cos(theta)
+            temp = (force[t] + pml * theta_dot * theta_dot * sin) / total
+            theta_acc = (GRAVITY * sin - cos * temp) / (h * (4.0 / 3.0 - m * cos * cos / total))
+            x_acc = temp - pml * theta_acc * cos / total
+            state += torch.stack([x_dot, x_acc, theta_dot, theta_acc]).mul_(DT)  # Euler, all four at once
+            if not deterministic:
+                state += torch.normal(0.0, self.noise_std, (4, n), generator=generator, dtype=obs.dtype)
+            # cartpole_terminated's test, negated: |x| <= 2.4 and |theta| <= 12 deg
+            torch.all(state[0::2].abs() <= limits, dim=0, out=upright[t])
+            if terminate and t > 0:
+                upright[t] &= upright[t - 1]
+        return upright.sum(dim=0, dtype=obs.dtype), state.T
