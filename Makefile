@@ -15,7 +15,7 @@ TORCH_INDEX_URL ?=
 # x 10 values x 10 episodes; about 50 min on 2 idle cores, 2.5 h on a host with 4x slower GEMM, from its cells'
 # measured times); e.g.
 #   make eval ARGS=--quick                                    # smoke test (--config tiny), seconds
-#   make eval CONFIG=study OUT=../results/study-walker_stand  # Fig. 5 on walker_stand, 3 seeds: 5-14 h (resumable)
+#   make eval CONFIG=study OUT=../results/study-walker_stand  # Fig. 5 on walker_stand, 3 seeds: 5-16 h (resumable)
 #   make eval OUT=../results/study-walker_stand ARGS=--report-only   # tables and figures from its cells.jsonl
 #   make eval TASK=walker_walk ALGOS="nll l2 fdiv uduc" SEEDS=5 EPISODES=100 CONFIG=paper
 TASK ?=

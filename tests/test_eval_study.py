@@ -184,7 +184,7 @@ def test_help_states_the_estimates_and_the_new_paths():
         "about 50 min",
         "about 2.5 h",
         "about 5 h",
-        "about 14 h",
+        "about 16 h",
         "estimate",
         "--report-only",
         "--quick",

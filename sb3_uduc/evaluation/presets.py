@@ -108,12 +108,12 @@ PRESET_ESTIMATES: dict[str, str] = {
         "evaluation cells of 8-21 s on 2 workers)"
     ),
     "study": (
-        "about 5 h on 2 idle cores of a host like the 2026-12-15 one, about 14 h where GEMM is 4x slower "
-        "(estimate from the measured cells: 12 SACWithModel cells of ~40 min of one core, ~2 h on the slow "
-        "host, 3 SAC cells of 7-13 min, 600 evaluation cells of 8-21 s; resumable across sessions)"
+        "about 5 h on 2 idle cores of a host like the 2026-12-15 one, about 16 h where GEMM is 4x slower "
+        "(estimate from the measured cells: 12 SACWithModel cells of ~40 min of one core, 2.2-2.6 h on the "
+        "slow host, 3 SAC cells of 7-13 min, 600 evaluation cells of 8-21 s; resumable across sessions)"
     ),
     "dr": (
-        "about 5 h on 2 idle cores of a host like the 2026-12-15 one, about 14 h where GEMM is 4x slower "
+        "about 5 h on 2 idle cores of a host like the 2026-12-15 one, about 16 h where GEMM is 4x slower "
         "(estimate: 12 SACWithModel cells and 6 SAC cells as in the study -- the DR resets add ~20 x 2 ms per "
         "run --, 720 evaluation cells); about half when the sac/nll/uduc cells of a finished study are copied "
         "into the folder first: they are reused"
