@@ -23,12 +23,12 @@ from sb3_uduc.envs.cartpole import (
     CART_MASS,
     DT,
     FORCE_MAG,
-    GRAVITY,
     NOISE_STD,
     NOMINAL_POLE_LENGTH,
     NOMINAL_POLE_MASS,
     THETA_THRESHOLD,
     X_THRESHOLD,
+    cartpole_accelerations,
     cartpole_reward,
     cartpole_step,
     cartpole_terminated,
@@ -278,10 +278,9 @@ class CartpolePhysicsEnsemble(nn.Module):
         upright = torch.empty((horizon, n), dtype=torch.bool)  # upright[t]: (still) upright after step t
         for t in range(horizon):  # the horizon is sequential; the rows are one batch
             m, h, total, pml = consts.index_select(1, member_idx[t]).unbind(0)
-            sin, cos = torch.sin(theta), torch.cos(theta)
-            temp = (force[t] + pml * theta_dot * theta_dot * sin) / total
-            theta_acc = (GRAVITY * sin - cos * temp) / (h * (4.0 / 3.0 - m * cos * cos / total))
-            x_acc = temp - pml * theta_acc * cos / total
+            x_acc, theta_acc = cartpole_accelerations(
+                torch.sin(theta), torch.cos(theta), theta_dot, force[t], m, h, total, pml
+            )
             state += torch.stack([x_dot, x_acc, theta_dot, theta_acc]).mul_(DT)  # Euler, all four at once
             if not deterministic:
                 state += torch.normal(0.0, self.noise_std, (4, n), generator=generator, dtype=obs.dtype)

@@ -54,6 +54,7 @@ __all__ = [
     "THETA_THRESHOLD",
     "X_THRESHOLD",
     "CartpoleBalanceEnv",
+    "cartpole_accelerations",
     "cartpole_reward",
     "cartpole_step",
     "cartpole_terminated",
@@ -94,6 +95,38 @@ def validate_cartpole_params(pole_mass: Any, pole_length: Any) -> None:
                 f"{name} must be a finite number > 0 (non-physical value {value!r}); "
                 "the paper's test ranges are pole_mass in [0.05, 10] and pole_length in [0.3, 3]"
             )
+
+
+def cartpole_accelerations(
+    sintheta: ArrayT,
+    costheta: ArrayT,
+    theta_dot: ArrayT,
+    force: ArrayT,
+    pole_mass: ArrayT | float,
+    half_length: ArrayT | float,
+    total_mass: ArrayT | float,
+    polemass_length: ArrayT | float,
+    gravity: float = GRAVITY,
+) -> tuple[ArrayT, ArrayT]:
+    """The cart's and the pole's accelerations (gymnasium's CartPole equations), shared by every rollout.
+
+    :param sintheta: ``sin(theta)``
+    :param costheta: ``cos(theta)``
+    :param theta_dot: pole angular velocity
+    :param force: force on the cart (N)
+    :param pole_mass: pole mass m
+    :param half_length: half the full pole length
+    :param total_mass: cart mass + m
+    :param polemass_length: ``m * half_length``
+    :param gravity: gravitational acceleration (m/s^2)
+    :return: ``(x_acc, theta_acc)``
+    """
+    temp = (force + polemass_length * theta_dot * theta_dot * sintheta) / total_mass
+    thetaacc = (gravity * sintheta - costheta * temp) / (
+        half_length * (4.0 / 3.0 - pole_mass * costheta * costheta / total_mass)
+    )
+    xacc = temp - polemass_length * thetaacc * costheta / total_mass
+    return xacc, thetaacc  # type: ignore[return-value]
 
 
 def cartpole_step(
@@ -137,13 +170,9 @@ def cartpole_step(
     half_length = pole_length * 0.5
     total_mass = cart_mass + pole_mass
     polemass_length = pole_mass * half_length
-    sintheta = sin(theta)
-    costheta = cos(theta)
-    temp = (force + polemass_length * theta_dot * theta_dot * sintheta) / total_mass
-    thetaacc = (gravity * sintheta - costheta * temp) / (
-        half_length * (4.0 / 3.0 - pole_mass * costheta * costheta / total_mass)
+    xacc, thetaacc = cartpole_accelerations(
+        sin(theta), cos(theta), theta_dot, force, pole_mass, half_length, total_mass, polemass_length, gravity
     )
-    xacc = temp - polemass_length * thetaacc * costheta / total_mass
     # Stacked on a new FIRST axis and moved last: the result is [..., 4] but each component is contiguous in
     # memory, which makes the component-wise arithmetic of the next step ~2x faster on large batches.
     components = broadcast(
