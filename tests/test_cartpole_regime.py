@@ -14,7 +14,7 @@ from sb3_uduc.experiments.cartpole.evaluation import axis_grid
 from sb3_uduc.experiments.cartpole.training import build_ensemble
 from sb3_uduc.experiments.cartpole_regime.cells import plan_cells, read_cells
 from sb3_uduc.experiments.cartpole_regime.config import RegimeStudyConfig, regime_key
-from sb3_uduc.experiments.cartpole_regime.report import compute_tables
+from sb3_uduc.experiments.cartpole_regime.report import compute_tables, markdown
 from sb3_uduc.experiments.cartpole_regime.runner import run_regime_study
 
 
@@ -112,6 +112,15 @@ def test_tables_pair_seeds_and_compute_robust_auc():
         (r["method"] == "uduc" and r["pole_mass_partial"]) or r["pole_length_partial"]
         for r in partial["regime"]
     )
+
+
+def test_a_pair_without_cells_prints_a_dash_not_nan():
+    cfg = _tiny(methods=("uduc", "ensemble"))
+    _, evals = plan_cells(cfg)
+    rows = {k: {"key": k, "rewards": [12.0]} for k, c in evals.items() if c["spec"].method == "ensemble"}
+    text = markdown(compute_tables(cfg, rows))
+    pair_lines = [line for line in text.splitlines() if "uduc - ensemble" in line]
+    assert pair_lines and all("nan" not in line and "| - | - |" in line for line in pair_lines)
 
 
 def test_read_cells_drops_a_torn_line(tmp_path):

@@ -200,8 +200,9 @@ def markdown(tables: dict[str, list[dict[str, Any]]]) -> str:
     ]
     for r in tables["paired"]:
         ci = "-" if np.isnan(r["ci_lo"]) else f"[{r['ci_lo']:+.3f}, {r['ci_hi']:+.3f}]"
+        mean = "-" if np.isnan(r["mean_diff"]) else f"{r['mean_diff']:+.3f}"
         lines.append(
-            f"| {r['sigma']:g} | {r['epochs']} | {r['pair']} | {r['axis']} | {r['mean_diff']:+.3f} | "
+            f"| {r['sigma']:g} | {r['epochs']} | {r['pair']} | {r['axis']} | {mean} | "
             f"{ci} | {r['n_seeds']} ({r['per_seed']}) |"
         )
     if tables["ablations"]:
