@@ -12,7 +12,7 @@ from sb3_uduc.evaluation.robust_auc import robust_auc
 from sb3_uduc.experiments.cartpole.config import StudyConfig
 from sb3_uduc.experiments.cartpole.evaluation import axis_grid
 from sb3_uduc.experiments.cartpole.training import build_ensemble
-from sb3_uduc.experiments.cartpole_regime.cells import plan_cells, read_cells
+from sb3_uduc.experiments.cartpole_regime.cells import plan_cells, read_cells, run_order
 from sb3_uduc.experiments.cartpole_regime.config import RegimeStudyConfig, regime_key
 from sb3_uduc.experiments.cartpole_regime.report import compute_tables, markdown
 from sb3_uduc.experiments.cartpole_regime.runner import run_regime_study
@@ -58,6 +58,21 @@ def test_plan_trains_learned_methods_per_regime_and_fixed_ones_per_sigma():
     assert regime_key(0.1, 200) == "sigma0.1-epochs200" and regime_key(0.1, None) == "sigma0.1"
     cell = next(c for c in evals.values() if c["regime"] == "sigma0.03")
     assert cell["cfg"].model_noise_std == 0.03 and cell["cfg"].noise_std == 0.01
+
+
+def test_run_order_trains_before_evaluating_and_puts_the_ablation_regime_first():
+    cfg = RegimeStudyConfig.quick()  # sigmas (0.01, 0.1), ablations at (0.1, 5)
+    train, evals = plan_cells(cfg)
+    order = run_order(cfg, train, evals)
+    assert sorted(order) == sorted([*train, *evals])
+    pos = {k: i for i, k in enumerate(order)}
+    assert all(pos[c["train"]] < pos[k] for k, c in evals.items() if c["train"] is not None)
+    first_main = [k for k in order if "sigma0.01" in k][0]
+    head = order[: pos[first_main]]
+    assert head and all("/sigma0.1" in k for k in head)  # the ablation regime's comparison, untrained included
+    assert {evals[k]["spec"].method for k in head if k in evals} == set(cfg.methods)
+    ablation_only = [k for k in order if "B=3" in k]
+    assert ablation_only and min(pos[k] for k in ablation_only) > max(pos[k] for k in order if "sigma0.01" in k)
 
 
 def test_config_round_trips_through_its_json():

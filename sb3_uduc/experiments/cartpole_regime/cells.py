@@ -16,7 +16,7 @@ from sb3_uduc.experiments.cartpole.report import member_spread
 from sb3_uduc.experiments.cartpole.training import build_ensemble, train_model
 from sb3_uduc.experiments.cartpole_regime.config import RegimeStudyConfig, regime_key
 
-__all__ = ["init_worker", "plan_cells", "read_cells", "run_cell"]
+__all__ = ["init_worker", "plan_cells", "read_cells", "run_cell", "run_order"]
 
 
 def plan_cells(cfg: RegimeStudyConfig) -> tuple[dict[str, dict[str, Any]], dict[str, dict[str, Any]]]:
@@ -60,6 +60,49 @@ def plan_cells(cfg: RegimeStudyConfig) -> tuple[dict[str, dict[str, Any]], dict[
                             "episodes": cfg.eval_episodes,
                         }
     return train, evals
+
+
+def run_order(
+    cfg: RegimeStudyConfig, train: dict[str, dict[str, Any]], evals: dict[str, dict[str, Any]]
+) -> list[str]:
+    """The order the runner takes cells in, so that a partial run holds whole comparisons.
+
+    Regime by regime, the ablation regime's main comparison first (σ = 0.1, 200 epochs by default: where the
+    members spread, the study's headline), then the other regimes in the config's order, the ablations
+    last; within a regime, method by method and seed by seed, each training cell just before its
+    evaluations. The untrained methods of a σ come with the first regime of that σ.
+
+    :param cfg: the study configuration
+    :param train: the training cells of :func:`plan_cells`
+    :param evals: the evaluation cells of :func:`plan_cells`
+    :return: every key of ``train`` and ``evals`` once
+    """
+    groups = [regime_key(s, e) for s in cfg.sigmas for e in cfg.epochs]
+    if cfg.ablation_regime is not None and regime_key(*cfg.ablation_regime) in groups:
+        groups.insert(0, groups.pop(groups.index(regime_key(*cfg.ablation_regime))))
+    main_keys = {ModelSpec(m, cfg.base.ensemble_size, cfg.base.uduc_tau, True).key for m in cfg.methods}
+
+    def rank(key: str) -> tuple[int, int]:
+        cell = evals.get(key) or train[key]
+        spec = cell["spec"]
+        if spec.key not in main_keys:
+            return len(groups), 0  # the ablations
+        method = cfg.methods.index(spec.method)
+        if spec.trained:
+            return (groups.index(cell["regime"]), method) if cell["regime"] in groups else (len(groups), 0)
+        sigma = cell["cfg"].model_noise_std  # untrained: with the first regime of its σ in this order
+        return min(i for i, g in enumerate(groups) if g.startswith(regime_key(sigma, None) + "-")), method
+
+    order: list[str] = []
+    seen: set[str] = set()
+    for key in evals:
+        tkey = evals[key]["train"]
+        if tkey is not None and tkey not in seen:
+            seen.add(tkey)
+            order.append(tkey)
+        order.append(key)
+    order += [k for k in train if k not in seen]
+    return sorted(order, key=rank)  # stable: plan order (seed by seed, training first) within a method
 
 
 def init_worker() -> None:

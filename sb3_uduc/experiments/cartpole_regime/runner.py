@@ -11,7 +11,13 @@ from collections.abc import Iterator
 from pathlib import Path
 from typing import Any
 
-from sb3_uduc.experiments.cartpole_regime.cells import init_worker, plan_cells, read_cells, run_cell
+from sb3_uduc.experiments.cartpole_regime.cells import (
+    init_worker,
+    plan_cells,
+    read_cells,
+    run_cell,
+    run_order,
+)
 from sb3_uduc.experiments.cartpole_regime.config import RegimeStudyConfig
 
 __all__ = ["run_regime_study"]
@@ -52,8 +58,7 @@ def run_regime_study(cfg: RegimeStudyConfig, out: Path, console: Any = None) -> 
     cells_path = out / "cells.jsonl"
     rows = read_cells(cells_path, repair=True)
     train, evals = plan_cells(cfg)
-    todo_train = [k for k in train if k not in rows]
-    todo_eval = [k for k in evals if k not in rows]
+    todo = [k for k in run_order(cfg, train, evals) if k not in rows]
     start = time.perf_counter()
     with (
         Progress(
@@ -68,11 +73,11 @@ def run_regime_study(cfg: RegimeStudyConfig, out: Path, console: Any = None) -> 
         task = bar.add_task(
             "cart-pole regime cells",
             total=len(train) + len(evals),
-            completed=len(train) + len(evals) - len(todo_train) - len(todo_eval),
+            completed=len(train) + len(evals) - len(todo),
         )
 
         def ready(key: str) -> bool:
-            return evals[key]["train"] is None or evals[key]["train"] in rows
+            return key in train or evals[key]["train"] is None or evals[key]["train"] in rows
 
         def params_of(key: str) -> list[list[float]] | None:
             tkey = evals[key]["train"]
@@ -86,25 +91,21 @@ def run_regime_study(cfg: RegimeStudyConfig, out: Path, console: Any = None) -> 
 
         with _executor(cfg.workers) as pool:
             pending: dict[Any, str] = {}
-            while todo_train or todo_eval or pending:
-                # A ready evaluation before the next training cell; at most `workers` cells in flight.
-                while (todo_eval or todo_train) and len(pending) < cfg.workers:
-                    nxt = next((k for k in todo_eval if ready(k)), None)
-                    if nxt is not None:
-                        todo_eval.remove(nxt)
-                        args: tuple[Any, ...] = (nxt, evals[nxt], params_of(nxt))
-                    elif todo_train:
-                        nxt = todo_train.pop(0)
-                        args = (nxt, train[nxt], None)
-                    else:
+            while todo or pending:
+                # The first ready cell in run_order (a regime's training, then its evaluations); at most
+                # `workers` cells in flight.
+                while todo and len(pending) < cfg.workers:
+                    nxt = next((k for k in todo if ready(k)), None)
+                    if nxt is None:
                         break
+                    todo.remove(nxt)
+                    cell = train[nxt] if nxt in train else evals[nxt]
+                    args: tuple[Any, ...] = (nxt, cell, None if nxt in train else params_of(nxt))
                     if pool is None:
                         record(run_cell(*args))
                     else:
                         pending[pool.submit(run_cell, *args)] = nxt
-                if not pending:
-                    if pool is None and (todo_eval or todo_train):
-                        continue
+                if not pending:  # everything ran (in this process, or nothing is left to submit)
                     break
                 done, _ = cf.wait(list(pending), return_when=cf.FIRST_COMPLETED)
                 for fut in done:
