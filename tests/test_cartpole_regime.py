@@ -67,7 +67,7 @@ def test_run_order_trains_before_evaluating_and_puts_the_ablation_regime_first()
     assert sorted(order) == sorted([*train, *evals])
     pos = {k: i for i, k in enumerate(order)}
     assert all(pos[c["train"]] < pos[k] for k, c in evals.items() if c["train"] is not None)
-    first_main = [k for k in order if "sigma0.01" in k][0]
+    first_main = next(k for k in order if "sigma0.01" in k)
     head = order[: pos[first_main]]
     assert head and all("/sigma0.1" in k for k in head)  # the ablation regime's comparison, untrained included
     assert {evals[k]["spec"].method for k in head if k in evals} == set(cfg.methods)
