@@ -69,10 +69,14 @@ def test_run_order_trains_before_evaluating_and_puts_the_ablation_regime_first()
     assert all(pos[c["train"]] < pos[k] for k, c in evals.items() if c["train"] is not None)
     first_main = next(k for k in order if "sigma0.01" in k)
     head = order[: pos[first_main]]
-    assert head and all("/sigma0.1" in k for k in head)  # the ablation regime's comparison, untrained included
+    assert head and all(
+        "/sigma0.1" in k for k in head
+    )  # the ablation regime's comparison, untrained included
     assert {evals[k]["spec"].method for k in head if k in evals} == set(cfg.methods)
     ablation_only = [k for k in order if "B=3" in k]
-    assert ablation_only and min(pos[k] for k in ablation_only) > max(pos[k] for k in order if "sigma0.01" in k)
+    assert ablation_only and min(pos[k] for k in ablation_only) > max(
+        pos[k] for k in order if "sigma0.01" in k
+    )
 
 
 def test_config_round_trips_through_its_json():
