@@ -48,12 +48,12 @@ test-slow:
 	$(PY) -m pytest -m slow -q
 
 lint:
-	$(PY) -m ruff check sb3_uduc tests benchmarks
-	$(PY) -m ruff format --check sb3_uduc tests benchmarks
+	$(PY) -m ruff check sb3_uduc tests benchmarks tools
+	$(PY) -m ruff format --check sb3_uduc tests benchmarks tools
 
 format:
-	$(PY) -m ruff format sb3_uduc tests benchmarks
-	$(PY) -m ruff check --fix sb3_uduc tests benchmarks
+	$(PY) -m ruff format sb3_uduc tests benchmarks tools
+	$(PY) -m ruff check --fix sb3_uduc tests benchmarks tools
 
 type:
 	$(PY) -m mypy sb3_uduc
