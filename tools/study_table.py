@@ -12,9 +12,10 @@ import re
 import statistics
 from pathlib import Path
 
+from sb3_uduc.envs import TASKS
+
 ROOT = Path(__file__).resolve().parent.parent
 FOLDER = ROOT / "docs" / "results" / "study-walker_stand"
-TRAIN_CELLS, EVAL_CELLS = 15, 600  # the study preset: 5 algorithms x 3 seeds; x 4 parameters x 10 values
 # The host each training cell ran on, as RESULTS.md's "Where the cells are" list names them (seed 0: the 12-15
 # host, no note). Add a row when a cell runs on another machine or day.
 HOSTS = {
@@ -40,8 +41,11 @@ def table() -> str:
     rows = [json.loads(line) for line in (FOLDER / "cells.jsonl").read_text().splitlines() if line.strip()]
     train = [r for r in rows if r["kind"] == "train"]
     n_eval = sum(r["kind"] == "eval" for r in rows)
+    cfg = json.loads((FOLDER / "sweep.json").read_text())["config"]
+    n_train = len(cfg["algos"]) * len(cfg["seeds"])  # the planned cells, from the study's own config
+    n_params = len(cfg["params"] or TASKS[cfg["task"]].params)  # [] = every parameter of the task
     lines = [
-        f"Cells finished: {len(train)} of {TRAIN_CELLS} training and {n_eval} of {EVAL_CELLS} evaluation cells.",
+        f"Cells finished: {len(train)} of {n_train} training and {n_eval} of {n_train * n_params * cfg['grid_points']} evaluation cells.",
         "",
         "| training cell | nominal median return | wall |",
         "| --- | ---: | ---: |",
