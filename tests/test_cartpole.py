@@ -238,7 +238,19 @@ def test_quick_study_writes_all_results(tmp_path: Path) -> None:
     assert all(float(r["pole_mass"]) > 0 and float(r["pole_length"]) > 0 for r in params)
     summary = json.loads((out / "summary.json").read_text())
     assert summary["config"]["grid_points"] == 3 and summary["wall_seconds"] > 0
+    # the default chosen by the regime study: members' std 0.03 on the task's noise 0.01
+    assert summary["config"]["model_noise_std"] == 0.03 and summary["config"]["noise_std"] == 0.01
     assert {a["setting"] for a in summary["ablations"]["ensemble_size"]} == {3.0, 9.0}
+
+
+def test_members_std_defaults_to_the_regime_studys_choice_and_the_cli_overrides_it() -> None:
+    from sb3_uduc.experiments.cartpole import StudyConfig
+    from sb3_uduc.experiments.cartpole.cli import _parser
+
+    assert StudyConfig().member_std == 0.03 and StudyConfig().noise_std == 0.01
+    args = _parser().parse_args(["--model-noise-std", "0.01"])
+    assert args.model_noise_std == 0.01
+    assert "default: 0.03" in " ".join(_parser().format_help().split())
 
 
 def test_bad_cli_input_is_refused(tmp_path: Path, capsys) -> None:

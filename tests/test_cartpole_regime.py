@@ -4,6 +4,7 @@ from __future__ import annotations
 
 import json
 from dataclasses import replace
+from pathlib import Path
 
 import numpy as np
 import pytest
@@ -44,6 +45,11 @@ def test_members_std_is_apart_from_the_tasks_noise():
     assert replace(cfg, model_noise_std=None).member_std == cfg.noise_std
     with pytest.raises(ValueError, match="model_noise_std must be finite and > 0"):
         replace(cfg, model_noise_std=0.0).validate()
+
+
+def test_the_default_command_resumes_the_committed_study():
+    committed = Path(__file__).resolve().parents[1] / "docs" / "results" / "cartpole_regime" / "regime.json"
+    assert RegimeStudyConfig().to_dict() == json.loads(committed.read_text())
 
 
 def test_plan_trains_learned_methods_per_regime_and_fixed_ones_per_sigma():

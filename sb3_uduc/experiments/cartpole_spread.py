@@ -142,7 +142,7 @@ def main(argv: Sequence[str] | None = None) -> int:
     with Progress(console=console) as progress:
         task = progress.add_task("spread study", total=len(args.noise_stds) * (1 + len(variants)))
         for noise in args.noise_stds:
-            cfg = replace(StudyConfig(), noise_std=noise)
+            cfg = replace(StudyConfig(), noise_std=noise, model_noise_std=None)
             data = collect_nominal_data(cfg, seed=args.seed)
             progress.advance(task)
             for loss, tau, reduction, epochs in variants:

@@ -73,12 +73,14 @@ def _parser() -> argparse.ArgumentParser:
     p.add_argument(
         "--noise-std",
         type=float,
-        help=f"process noise std of the task and the model (default: {d.noise_std:g})",
+        help=f"the task's process noise std (default: {d.noise_std:g})",
     )
     p.add_argument(
         "--model-noise-std",
         type=float,
-        help="the members' std alone (likelihood, UDUC negatives, planner particles); default: --noise-std",
+        help=f"the members' std alone (likelihood, UDUC negatives, planner particles; default: "
+        f"{d.member_std:g}, chosen by the regime study, RESULTS.md); pass the --noise-std value for members "
+        "that match the task's noise (the default before 2026-12-22)",
     )
     p.add_argument(
         "--nll-reduction",

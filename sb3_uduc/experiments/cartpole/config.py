@@ -21,7 +21,7 @@ from sb3_uduc.envs.cartpole import (
     cartpole_terminated,
 )
 
-__all__ = ["AXES", "METHODS", "NOMINAL", "TEST_RANGES", "ModelSpec", "StudyConfig"]
+__all__ = ["AXES", "METHODS", "MODEL_NOISE_STD", "NOMINAL", "TEST_RANGES", "ModelSpec", "StudyConfig"]
 
 
 #: The compared methods of Fig. 6 (``ensemble`` = NLL-trained).
@@ -30,6 +30,9 @@ METHODS: tuple[str, ...] = ("uduc", "ensemble", "single", "uniform")
 AXES: dict[str, str] = {"pole_mass": "pole mass m (kg)", "pole_length": "pole length l (m, full length)"}
 NOMINAL: dict[str, float] = {"pole_mass": NOMINAL_POLE_MASS, "pole_length": NOMINAL_POLE_LENGTH}
 TEST_RANGES: dict[str, tuple[float, float]] = {"pole_mass": (0.05, 10.0), "pole_length": (0.3, 3.0)}
+#: The members' default std (``StudyConfig.model_noise_std``): chosen by the regime study (issue 14, RESULTS.md),
+#: where members' σ = 0.03 on the task's noise 0.01 gave every method its best Robust-AUC, at 50 and 200 epochs.
+MODEL_NOISE_STD: float = 0.03
 
 
 @dataclass(frozen=True)
@@ -80,10 +83,11 @@ class StudyConfig:
     :param bootstrap: one bootstrap resample of the data per member
     :param init_spread: learned members start log-uniform in ``[nominal / s, nominal * s]``
     :param uniform_factor: the ``uniform`` baseline's grid spans ``[nominal / f, nominal * f]``
-    :param noise_std: the task's fixed process noise (also the members' std unless ``model_noise_std`` is set)
+    :param noise_std: the task's fixed process noise (also the members' std when ``model_noise_std`` is ``None``)
     :param model_noise_std: the members' std (their Gaussian likelihood, the UDUC negatives and the planner's
-        particles); ``None`` = ``noise_std``. A larger value than the task's lets UDUC's members spread
-        (``sb3_uduc.experiments.cartpole_regime``) while the task stays balanceable
+        particles); ``None`` = ``noise_std``. Default :data:`MODEL_NOISE_STD` = 0.03, three times the task's
+        noise: the regime study (``sb3_uduc.experiments.cartpole_regime``, RESULTS.md) found it the best
+        Robust-AUC of every method (mass 0.88 against 0.585 at 0.01 and 0.50 at 0.1)
     :param episode_steps: episode length (paper: 100)
     :param horizon: CEM planning horizon (Table 6: 15)
     :param iterations: CEM iterations (Table 6: 5)
@@ -118,7 +122,7 @@ class StudyConfig:
     init_spread: float = 2.0
     uniform_factor: float = 2.0
     noise_std: float = NOISE_STD
-    model_noise_std: float | None = None
+    model_noise_std: float | None = MODEL_NOISE_STD
     episode_steps: int = MAX_EPISODE_STEPS
     horizon: int = 15
     iterations: int = 5

@@ -38,7 +38,8 @@ class RegimeStudyConfig:
     :param ablation_grid_points: tested values per parameter in the ablations
     :param ablation_inv_taus: the ``1/tau`` values
     :param ablation_sizes: the ensemble sizes B
-    :param base: every other setting (Table 6, B = 9, τ = 1, the task's noise 0.01)
+    :param base: every other setting (Table 6, B = 9, τ = 1, the task's noise 0.01); its ``model_noise_std`` is
+        unused (each regime sets its own σ) and kept ``None`` so the committed ``regime.json`` stays valid
     :param workers: worker processes (1 = run in this process)
     """
 
@@ -53,7 +54,7 @@ class RegimeStudyConfig:
     ablation_grid_points: int = 10
     ablation_inv_taus: tuple[float, ...] = (0.25, 0.5, 1.0, 2.0, 4.0)
     ablation_sizes: tuple[int, ...] = (1, 3, 5, 9, 15)
-    base: StudyConfig = field(default_factory=StudyConfig)
+    base: StudyConfig = field(default_factory=lambda: StudyConfig(model_noise_std=None))
     workers: int = 2
 
     @classmethod
@@ -72,7 +73,7 @@ class RegimeStudyConfig:
             ablation_grid_points=2,
             ablation_inv_taus=(0.5, 1.0),
             ablation_sizes=(3, 9),
-            base=StudyConfig.quick(),
+            base=StudyConfig.quick(model_noise_std=None),
             workers=1,
         )
 
