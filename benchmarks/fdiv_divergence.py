@@ -4,11 +4,15 @@ Collects random-policy transitions of ``UDUC/WalkerStand-v0``, then trains a 5-m
 model settings: lr 1e-3, 200 gradient steps per round) with ``loss="fdiv"`` and Table 5's ``lambda = 0.01``,
 and prints after every round the held-out MSE, the regularizer and the members' spread and largest mean at a
 fixed batch of the widened FDIV inputs (``N(0, 5^2)`` in normalized units). ``--squash none`` is the raw form
-that killed the study's MBPO+FDIV cell; ``--loss nll`` is the reference.
+that killed the study's MBPO+FDIV cell; ``--loss nll`` is the reference; ``--loss l2`` trains the study's
+MBPO+L2 model (Table 5's ``lambda = 0.1`` on each member's weight norm) on the same data, to see whether the
+penalty holds the model back (RESULTS.md, the walker study's L2 rows).
 
     python benchmarks/fdiv_divergence.py --squash none --rounds 2
     python benchmarks/fdiv_divergence.py --squash tanh --rounds 8
     python benchmarks/fdiv_divergence.py --loss nll --rounds 8
+    python benchmarks/fdiv_divergence.py --loss l2 --rounds 8
+    python benchmarks/fdiv_divergence.py --loss l2 --nll-reduction sum --rounds 8
 """
 
 from __future__ import annotations
@@ -53,7 +57,10 @@ def main() -> None:
     parser.add_argument(
         "--squash", choices=("tanh", "none"), default="tanh", help="fdiv_squash of the trainer"
     )
-    parser.add_argument("--loss", choices=("fdiv", "nll"), default="fdiv")
+    parser.add_argument("--loss", choices=("fdiv", "nll", "l2"), default="fdiv")
+    parser.add_argument(
+        "--nll-reduction", choices=("mean", "sum"), default="mean", help="NLL reduction over the output dims"
+    )
     parser.add_argument("--rounds", type=int, default=8, help="training rounds of 200 gradient steps")
     parser.add_argument("--steps", type=int, default=10_000, help="random-policy env steps")
     parser.add_argument("--seed", type=int, default=0)
@@ -62,9 +69,15 @@ def main() -> None:
     obs, act, nxt, rew = collect(args.steps, args.seed)
     torch.manual_seed(args.seed)
     ens = ProbabilisticEnsemble(obs.shape[1], act.shape[1], ensemble_size=5, device="cpu")
-    reg_coef = 0.01 if args.loss == "fdiv" else None
+    reg_coef = {"fdiv": 0.01, "l2": 0.1}.get(args.loss)  # Table 5's walker coefficients
     trainer = EnsembleTrainer(
-        ens, loss=args.loss, reg_coef=reg_coef, lr=1e-3, seed=args.seed, fdiv_squash=args.squash
+        ens,
+        loss=args.loss,
+        reg_coef=reg_coef,
+        lr=1e-3,
+        seed=args.seed,
+        fdiv_squash=args.squash,
+        nll_reduction=args.nll_reduction,
     )
     x_tilde = 5.0 * torch.randn(256, ens.in_dim, generator=torch.Generator().manual_seed(args.seed + 1))
     start = time.perf_counter()
