@@ -139,6 +139,35 @@ def test_tables_pair_seeds_and_compute_robust_auc():
     )
 
 
+def test_ablations_are_paired_per_seed_with_the_base_uduc():
+    cfg = _tiny(
+        methods=("uduc",),
+        seeds=(0, 1, 2),
+        ablation_regime=(0.05, 2),
+        ablation_seeds=(0, 1, 2),
+        ablation_grid_points=3,
+        ablation_inv_taus=(1.0, 4.0),
+        ablation_sizes=(9,),
+    )
+    _, evals = plan_cells(cfg)
+    rows = {}
+    for key, c in evals.items():
+        # the tau = 1/4 variant gains 2 reward per seed index, everything else gets 6 everywhere
+        bonus = 2.0 * c["seed"] if c["spec"].tau == 0.25 else 0.0
+        rows[key] = {"key": key, "rewards": [6.0 + bonus]}
+    tables = compute_tables(cfg, rows)
+    by_x = {r["x"]: r for r in tables["ablations"] if r["ablation"] == "inv_tau"}
+    values = axis_grid("pole_mass", 3)
+    gains = [
+        robust_auc(values, [6.0 + 2.0 * s] * 3, 12.0) - robust_auc(values, [6.0] * 3, 12.0) for s in range(3)
+    ]
+    assert by_x[4.0]["pole_mass_diff_vs_base"] == pytest.approx(np.mean(gains))
+    assert by_x[4.0]["pole_mass_diff_per_seed"] == " ".join(f"{g:+.3f}" for g in gains)
+    assert by_x[4.0]["pole_mass_diff_lo"] <= np.mean(gains) <= by_x[4.0]["pole_mass_diff_hi"]
+    assert by_x[1.0]["pole_mass_diff_vs_base"] == 0.0  # the base itself
+    assert "mass − base UDUC" in markdown(tables)
+
+
 def test_a_pair_without_cells_prints_a_dash_not_nan():
     cfg = _tiny(methods=("uduc", "ensemble"))
     _, evals = plan_cells(cfg)

@@ -9,7 +9,8 @@ Files written into the results folder (:func:`write_report`):
   ``uduc - single`` and ``uduc - uniform`` (the seeds share the evaluation episodes: common random numbers)
   with a 95 % percentile-bootstrap interval of their mean over seeds;
 * ``ablations.csv`` -- UDUC's Robust-AUC per ablation setting (1/τ, B, self-regularization), mean and std
-  over seeds;
+  over seeds, and the paired per-seed difference to the base UDUC (B = 9, τ = 1, self-regularization on: the
+  same seeds and episodes) with its 95 % bootstrap interval;
 * ``regime.md`` -- the three tables in markdown (what RESULTS.md quotes);
 * ``regime.png`` and ``ablations.png`` -- Robust-AUC vs σ per method and epochs, and the ablations.
 
@@ -140,6 +141,8 @@ def compute_tables(
     if cfg.ablation_regime is not None:
         sigma, epochs = cfg.ablation_regime
         regime = regime_key(sigma, epochs)
+        base_spec = ModelSpec("uduc", base.ensemble_size, base.uduc_tau, True)
+        base_aucs = _seed_aucs(rows, regime, base_spec, cfg.ablation_seeds, cfg.ablation_grid_points, top)
         for name, entries in cfg.ablation_specs().items():
             for x, spec in entries:
                 seed_aucs = _seed_aucs(rows, regime, spec, cfg.ablation_seeds, cfg.ablation_grid_points, top)
@@ -147,6 +150,18 @@ def compute_tables(
                 for axis in AXES:
                     st = _stats(seed_aucs[axis], len(cfg.ablation_seeds))
                     row.update({f"{axis}_{k}": v for k, v in st.items()})
+                    # paired per seed against the base UDUC (common random numbers: the same episodes)
+                    seeds = sorted(set(seed_aucs[axis]) & set(base_aucs[axis]))
+                    diffs = [seed_aucs[axis][s] - base_aucs[axis][s] for s in seeds]
+                    lo, hi = bootstrap_mean_ci(diffs) if len(diffs) >= 2 else (float("nan"), float("nan"))
+                    row.update(
+                        {
+                            f"{axis}_diff_vs_base": float(np.mean(diffs)) if diffs else float("nan"),
+                            f"{axis}_diff_lo": lo,
+                            f"{axis}_diff_hi": hi,
+                            f"{axis}_diff_per_seed": " ".join(f"{d:+.3f}" for d in diffs),
+                        }
+                    )
                 row.update(_spread_of_seeds(rows, regime, spec, cfg.ablation_seeds))
                 ablation_rows.append(row)
     return {"regime": regime_rows, "paired": paired_rows, "ablations": ablation_rows}
@@ -171,6 +186,15 @@ def _auc_cell(row: dict[str, Any], axis: str) -> str:
         return "-"
     text = f"{row[f'{axis}_auc']:.3f} ± {row[f'{axis}_std']:.3f}"
     return text + (" (partial)" if row.get(f"{axis}_partial") else "")
+
+
+def _diff_cell(row: dict[str, Any], axis: str) -> str:
+    mean = row.get(f"{axis}_diff_vs_base", float("nan"))
+    if np.isnan(mean):
+        return "-"
+    lo, hi = row[f"{axis}_diff_lo"], row[f"{axis}_diff_hi"]
+    ci = "" if np.isnan(lo) else f" [{lo:+.3f}, {hi:+.3f}]"
+    return f"{mean:+.3f}{ci} ({row[f'{axis}_diff_per_seed']})"
 
 
 def markdown(tables: dict[str, list[dict[str, Any]]]) -> str:
@@ -208,14 +232,15 @@ def markdown(tables: dict[str, list[dict[str, Any]]]) -> str:
     if tables["ablations"]:
         lines += [
             "",
-            "| ablation | x | Robust-AUC mass | Robust-AUC length | max m / 0.1 | std log m |",
-            "|---|---|---|---|---|---|",
+            "| ablation | x | Robust-AUC mass | Robust-AUC length | mass − base UDUC [95 % CI] (per seed) | "
+            "max m / 0.1 | std log m |",
+            "|---|---|---|---|---|---|---|",
         ]
         for r in tables["ablations"]:
             spread = [f"{r[k]:.2f}" if k in r else "-" for k in ("max_mass_ratio", "log_mass_std")]
             lines.append(
                 f"| {r['ablation']} | {r['x']:g} | {_auc_cell(r, 'pole_mass')} | "
-                f"{_auc_cell(r, 'pole_length')} | " + " | ".join(spread) + " |"
+                f"{_auc_cell(r, 'pole_length')} | {_diff_cell(r, 'pole_mass')} | " + " | ".join(spread) + " |"
             )
     return "\n".join(lines) + "\n"
 
