@@ -63,3 +63,57 @@ def test_committed_tables_are_recomputed_identically(folder: Path, tmp_path: Pat
         assert (work / name).read_text() == (folder / name).read_text(), f"{folder.name}/{name} differs"
         compared += 1
     assert compared >= 3, f"{folder}: expected its committed tables ({', '.join(tables)})"
+
+
+def _csv_rows(path: Path) -> list[dict[str, str]]:
+    import csv
+
+    with path.open() as fh:
+        return list(csv.DictReader(fh))
+
+
+def _results_section(name: str) -> str:
+    text = (RESULTS.parents[1] / "RESULTS.md").read_text().replace("−", "-")
+    start = text.index(f"<!-- SECTION:{name} -->")
+    return text[start : text.index(f"<!-- END:{name} -->", start)]
+
+
+def test_results_md_quotes_the_cartpole_regime_tables():
+    """RESULTS.md's regime and ablation tables are transcribed from the committed CSVs: they must match."""
+    folder = RESULTS / "cartpole_regime"
+    section = _results_section("cartpole")
+    regime = {(r["sigma"], r["epochs"], r["method"]): r for r in _csv_rows(folder / "regime.csv")}
+    paired = {
+        (r["sigma"], r["epochs"], r["pair"]): r
+        for r in _csv_rows(folder / "paired.csv")
+        if r["axis"] == "pole_mass"
+    }
+    checked = 0
+    for sigma in ("0.01", "0.03", "0.1"):
+        for epochs in ("50", "200"):
+            cells = [
+                f"{float(regime[(sigma, epochs, m)]['pole_mass_auc']):.3f} ± "
+                f"{float(regime[(sigma, epochs, m)]['pole_mass_std']):.3f}"
+                for m in ("uduc", "ensemble", "single", "uniform")
+            ]
+            for other in ("ensemble", "uniform"):
+                p = paired[(sigma, epochs, f"uduc - {other}")]
+                cells.append(
+                    f"{float(p['mean_diff']):+.3f} [{float(p['ci_lo']):+.3f}, {float(p['ci_hi']):+.3f}]"
+                )
+            row = f"| {sigma} | {epochs} | " + " | ".join(cells) + " |"
+            assert row in section, f"RESULTS.md lacks the regime row {row!r}"
+            checked += 1
+    for r in _csv_rows(folder / "ablations.csv"):
+        if float(r["pole_mass_diff_vs_base"]) == 0.0:
+            continue  # the base row itself
+        auc = f"{float(r['pole_mass_auc']):.3f} ± {float(r['pole_mass_std']):.3f}"
+        diff = (
+            f"{float(r['pole_mass_diff_vs_base']):+.3f} "
+            f"[{float(r['pole_mass_diff_lo']):+.3f}, {float(r['pole_mass_diff_hi']):+.3f}]"
+        )
+        assert f"| {auc} | {diff}" in section, (
+            f"RESULTS.md lacks the ablation {r['ablation']}={r['x']}: {auc}, {diff}"
+        )
+        checked += 1
+    assert checked == 6 + 9
