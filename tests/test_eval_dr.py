@@ -383,12 +383,13 @@ def test_paired_report_adds_the_dr_comparison_pairs():
         ("uduc", "nll-dr"): 0.15,
         ("uduc", "sac-dr"): 0.3,
     }
-    assert diffs.keys() == expected.keys() and {(a, b) for a, b in EXTRA_PAIRS} <= diffs.keys()
+    dr_pairs = {(a, b) for a, b in EXTRA_PAIRS if a.endswith("-dr") or b.endswith("-dr")}
+    assert diffs.keys() == expected.keys() and dr_pairs <= diffs.keys()  # no l2 / fdiv here: no uduc - l2
     for key, value in expected.items():
         assert math.isclose(diffs[key], value, abs_tol=1e-3), key
     md = markdown_report(report)
     assert "### Paired Robust-AUC difference to MBPO" in md
-    assert "### Paired Robust-AUC differences of the domain-randomization comparison" in md
+    assert "### Further paired Robust-AUC differences (UDUC against L2 / FDIV, domain randomization)" in md
     assert "| MBPO+UDUC+DR - MBPO+DR | +0.200" in md and "| MBPO+UDUC - SAC+DR | +0.300" in md
 
 

@@ -17,9 +17,9 @@ Files written into the results folder:
 * ``paired.csv`` -- per ``(algo, param)``: the paired per-seed difference to MBPO on the same learner
   (``uduc - nll``, ``sac - nll``, ``uduc-dr - nll``; ``td3-uduc - td3-nll``, ``tqc - tqc-nll``: column
   ``baseline``, :meth:`~sb3_uduc.evaluation.report_context.ReportContext.baseline_of`), its mean and a seeded
-  percentile-bootstrap interval over seeds; with domain-randomization learners also the pairs of
-  :data:`~sb3_uduc.evaluation.report_context.EXTRA_PAIRS` that the sweep has (``uduc-dr - nll-dr``,
-  ``uduc - sac-dr``, ...);
+  percentile-bootstrap interval over seeds; also the pairs of
+  :data:`~sb3_uduc.evaluation.report_context.EXTRA_PAIRS` that the sweep has (``uduc - l2``, ``uduc - fdiv``,
+  and with domain-randomization learners ``uduc-dr - nll-dr``, ``uduc - sac-dr``, ...);
 * ``nominal.csv`` -- per training cell: nominal return (``nominal_episodes`` deterministic episodes on the
   training env after training) and whether it is below the threshold;
 * ``training_curves.csv`` / ``training_curves.png`` -- when the training cells recorded curves

@@ -4,7 +4,7 @@ The context holds the task, the expected grid, labels and orders, and the report
 threshold (:func:`resolve_threshold`, default per task: :data:`NOMINAL_THRESHOLDS`), the alternative
 quantile (:func:`resolve_alt_quantile`), the bootstrap of the paired differences, their baseline (MBPO on
 each algorithm's learner, :func:`paired_baseline`: ``uduc - nll``, ``td3-uduc - td3-nll``) and the further
-pairs of the domain-randomization comparison (:data:`EXTRA_PAIRS`). It comes from a sweep plan
+pairs (:data:`EXTRA_PAIRS`: UDUC against L2 and FDIV, and the domain-randomization comparison). It comes from a sweep plan
 (:func:`context_from_plan`: what :func:`~sb3_uduc.evaluation.sweep.run_sweep` writes) or from the rows alone
 and the settings a results folder recorded (:func:`context_from_rows`: ``--report-only``).
 """
@@ -44,12 +44,15 @@ NOMINAL_THRESHOLDS: dict[str, float] = {"WalkerStand": 600.0}
 #: :func:`paired_baseline`).
 BASELINE = "nll"
 
-#: Further paired differences ``(algo, baseline)``, reported when the sweep has both: the questions of the
-#: domain-randomization comparison. Does UDUC+DR beat DR (``uduc-dr - nll-dr``: the same learner and
-#: training distribution, only the model loss differs; ``uduc-dr - sac-dr``)? Does UDUC trained on one
-#: environment match DR (``uduc - nll-dr``, ``uduc - sac-dr``)? (``* - nll`` are in the main table: the DR
+#: Further paired differences ``(algo, baseline)``, reported when the sweep has both. Does UDUC beat the
+#: other regularized losses (``uduc - l2``, ``uduc - fdiv``: the paper's Fig. 5 compares all four)? And the
+#: questions of the domain-randomization comparison: does UDUC+DR beat DR (``uduc-dr - nll-dr``: the same
+#: learner and training distribution, only the model loss differs; ``uduc-dr - sac-dr``)? Does UDUC trained on
+#: one environment match DR (``uduc - nll-dr``, ``uduc - sac-dr``)? (``* - nll`` are in the main table: the DR
 #: algorithms are SAC-based, so ``uduc-dr - nll``, ``nll-dr - nll``, ``sac-dr - nll``.)
 EXTRA_PAIRS: tuple[tuple[str, str], ...] = (
+    ("uduc", "l2"),
+    ("uduc", "fdiv"),
     ("uduc-dr", "nll-dr"),
     ("uduc-dr", "sac-dr"),
     ("uduc", "nll-dr"),

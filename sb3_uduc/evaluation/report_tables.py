@@ -193,7 +193,7 @@ def _paired_rows(report: Report, extra: bool) -> list[tuple[str, list[str]]]:
 
 
 #: Title of the table of :data:`~sb3_uduc.evaluation.report_context.EXTRA_PAIRS` differences.
-_EXTRA_TITLE = "paired Robust-AUC differences of the domain-randomization comparison"
+_EXTRA_TITLE = "further paired Robust-AUC differences (UDUC against L2 / FDIV, domain randomization)"
 
 
 def paired_rich_table(report: Report, extra: bool = False) -> Any:
