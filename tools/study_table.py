@@ -1,8 +1,10 @@
-"""Rewrite RESULTS.md's walker study table (between ``<!-- study-table -->`` and ``<!-- /study-table -->``).
+"""Rewrite a committed sweep's table in RESULTS.md (between ``<!-- MARKER -->`` and ``<!-- /MARKER -->``).
 
-Usage: ``python tools/study_table.py`` after ``tools/merge_cells.py`` (or ``make results``) has recomputed
-``docs/results/study-walker_stand/robust_auc.md``. The block lists every training cell of the committed
-``cells.jsonl`` (nominal median return, wall time and the host it ran on) and then the recomputed report.
+Usage: ``python tools/study_table.py [FOLDER MARKER]`` after ``tools/merge_cells.py`` (or ``make results``) has
+recomputed ``docs/results/FOLDER/robust_auc.md``; the default is the walker study
+(``study-walker_stand study-table``), ``dr-walker_stand dr-table`` is the domain-randomization comparison. The
+block lists every training cell of the committed ``cells.jsonl`` (nominal median return, wall time and the host
+it ran on) and then the recomputed report.
 """
 
 from __future__ import annotations
@@ -10,12 +12,13 @@ from __future__ import annotations
 import json
 import re
 import statistics
+import sys
 from pathlib import Path
 
 from sb3_uduc.envs import TASKS
 
 ROOT = Path(__file__).resolve().parent.parent
-FOLDER = ROOT / "docs" / "results" / "study-walker_stand"
+RESULTS = ROOT / "docs" / "results"
 # The host each training cell ran on, as RESULTS.md's "Where the cells are" list names them (seed 0: the 12-15
 # host, no note). Add a row when a cell runs on another machine or day.
 HOSTS = {
@@ -30,18 +33,25 @@ HOSTS = {
     ("fdiv", 2): "2026-12-22 Zen 3 host",
     ("l2", 1): "2026-12-22 Zen 3 host",
     ("l2", 2): "2026-12-22 Zen 3 host",
+    ("nll-dr", 0): "2026-12-22 Zen 3 host",
+    ("uduc-dr", 0): "2026-12-22 Zen 3 host",
+    ("uduc-dr", 1): "2026-12-22 Zen 3 host",
+    ("sac-dr", 0): "2026-12-22 Zen 3 host",
+    ("sac-dr", 1): "2026-12-22 Zen 3 host",
+    ("sac-dr", 2): "2026-12-22 Zen 3 host",
 }
 
 
-def table() -> str:
+def table(folder: Path) -> str:
     """The markdown block, recomputed from the committed cells and report.
 
+    :param folder: the committed sweep folder (``docs/results/<name>``)
     :return: the text between the two markers
     """
-    rows = [json.loads(line) for line in (FOLDER / "cells.jsonl").read_text().splitlines() if line.strip()]
+    rows = [json.loads(line) for line in (folder / "cells.jsonl").read_text().splitlines() if line.strip()]
     train = [r for r in rows if r["kind"] == "train"]
     n_eval = sum(r["kind"] == "eval" for r in rows)
-    cfg = json.loads((FOLDER / "sweep.json").read_text())["config"]
+    cfg = json.loads((folder / "sweep.json").read_text())["config"]
     n_train = len(cfg["algos"]) * len(cfg["seeds"])  # the planned cells, from the study's own config
     n_params = len(cfg["params"] or TASKS[cfg["task"]].params)  # [] = every parameter of the task
     lines = [
@@ -56,11 +66,11 @@ def table() -> str:
         lines.append(
             f"| {r['algo']} seed {r['seed']} | {statistics.median(r['nominal_rewards']):.0f} | {wall} |"
         )
-    report = (FOLDER / "robust_auc.md").read_text().strip()
+    report = (folder / "robust_auc.md").read_text().strip()
     report = re.sub(r"^### ", "#### ", report, flags=re.M)
     lines += [
         "",
-        "The report recomputed from these cells (`docs/results/study-walker_stand/robust_auc.md`):",
+        f"The report recomputed from these cells (`docs/results/{folder.name}/robust_auc.md`):",
         "",
     ]
     return "\n".join(lines) + "\n" + report + "\n"
@@ -68,12 +78,18 @@ def table() -> str:
 
 def main() -> None:
     """Rewrite the block in RESULTS.md."""
+    args = sys.argv[1:] or ["study-walker_stand", "study-table"]
+    if len(args) != 2:
+        raise SystemExit(__doc__)
+    folder, marker = RESULTS / args[0], args[1]
     path = ROOT / "RESULTS.md"
     text = path.read_text()
-    start, end = "<!-- study-table -->\n", "<!-- /study-table -->"
+    start, end = f"<!-- {marker} -->\n", f"<!-- /{marker} -->"
+    if start not in text or end not in text:
+        raise SystemExit(f"{path} has no {start.strip()} ... {end} block")
     a, b = text.index(start) + len(start), text.index(end)
-    path.write_text(text[:a] + table() + text[b:])
-    print(f"rewrote the study table of {path}")
+    path.write_text(text[:a] + table(folder) + text[b:])
+    print(f"rewrote the {marker} block of {path} from {folder}")
 
 
 if __name__ == "__main__":
