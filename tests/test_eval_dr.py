@@ -382,8 +382,9 @@ def test_paired_report_adds_the_dr_comparison_pairs():
         ("uduc-dr", "sac-dr"): 0.35,
         ("uduc", "nll-dr"): 0.15,
         ("uduc", "sac-dr"): 0.3,
+        ("uduc-dr", "uduc"): 0.05,
     }
-    dr_pairs = {(a, b) for a, b in EXTRA_PAIRS if a.endswith("-dr") or b.endswith("-dr")}
+    dr_pairs = {(a, b) for a, b in EXTRA_PAIRS if a in algos and b in algos and "-dr" in a + b}
     assert diffs.keys() == expected.keys() and dr_pairs <= diffs.keys()  # no l2 / fdiv here: no uduc - l2
     for key, value in expected.items():
         assert math.isclose(diffs[key], value, abs_tol=1e-3), key
@@ -425,6 +426,7 @@ def test_other_learners_are_paired_with_their_own_mbpo():
         ("td3-uduc", "td3-nll"): 0.1,
         ("td3", "td3-nll"): -0.15,
         ("tqc-fdiv", "tqc-nll"): 0.1,
+        ("uduc-dr", "uduc"): -0.1,  # a further pair: what DR does for MBPO+UDUC
     }
     assert diffs.keys() == expected.keys()  # no td3-nll - nll: each learner's MBPO is its own reference
     for key, value in expected.items():

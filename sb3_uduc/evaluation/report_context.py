@@ -48,8 +48,9 @@ BASELINE = "nll"
 #: other regularized losses (``uduc - l2``, ``uduc - fdiv``: the paper's Fig. 5 compares all four)? And the
 #: questions of the domain-randomization comparison: does UDUC+DR beat DR (``uduc-dr - nll-dr``: the same
 #: learner and training distribution, only the model loss differs; ``uduc-dr - sac-dr``)? Does UDUC trained on
-#: one environment match DR (``uduc - nll-dr``, ``uduc - sac-dr``)? (``* - nll`` are in the main table: the DR
-#: algorithms are SAC-based, so ``uduc-dr - nll``, ``nll-dr - nll``, ``sac-dr - nll``.)
+#: one environment match DR (``uduc - nll-dr``, ``uduc - sac-dr``)? What does DR do for each learner
+#: (``sac-dr - sac``, ``uduc-dr - uduc``)? (``* - nll`` are in the main table: the DR algorithms are SAC-based,
+#: so ``uduc-dr - nll``, ``nll-dr - nll``, ``sac-dr - nll``.)
 EXTRA_PAIRS: tuple[tuple[str, str], ...] = (
     ("uduc", "l2"),
     ("uduc", "fdiv"),
@@ -57,6 +58,8 @@ EXTRA_PAIRS: tuple[tuple[str, str], ...] = (
     ("uduc-dr", "sac-dr"),
     ("uduc", "nll-dr"),
     ("uduc", "sac-dr"),
+    ("sac-dr", "sac"),
+    ("uduc-dr", "uduc"),
 )
 
 _OFF = ("none", "off", "null")
