@@ -20,6 +20,7 @@ from __future__ import annotations
 import argparse
 import json
 import time
+from collections.abc import Callable
 
 import gymnasium as gym
 import numpy as np
@@ -29,19 +30,29 @@ import sb3_uduc  # noqa: F401  (registers the UDUC/ IDs)
 from sb3_uduc.dynamics import EnsembleTrainer, NonFiniteLossError, ProbabilisticEnsemble
 
 
-def collect(steps: int, seed: int) -> tuple[np.ndarray, ...]:
-    """Random-policy transitions of walker_stand.
+def collect(
+    steps: int,
+    seed: int,
+    env_id: str = "UDUC/WalkerStand-v0",
+    policy: Callable[[np.ndarray], np.ndarray] | None = None,
+) -> tuple[np.ndarray, ...]:
+    """Transitions of ``env_id`` under ``policy`` (default: uniform random actions).
 
     :param steps: env steps
     :param seed: env and action seed
-    :return: ``obs, actions, next_obs, rewards``
+    :param env_id: the env
+    :param policy: ``obs -> action``; ``None``: uniform random actions in ``[-1, 1]``
+    :return: ``obs, actions, next_obs, rewards`` (float32)
     """
-    env = gym.make("UDUC/WalkerStand-v0")
+    env = gym.make(env_id)
     rng = np.random.default_rng(seed)
     rows: list[tuple[np.ndarray, np.ndarray, np.ndarray, float]] = []
     obs, _ = env.reset(seed=seed)
     for _ in range(steps):
-        action = rng.uniform(-1, 1, env.action_space.shape).astype(np.float32)
+        if policy is None:
+            action = rng.uniform(-1, 1, env.action_space.shape).astype(np.float32)
+        else:
+            action = policy(obs)
         nxt, reward, terminated, truncated, _ = env.step(action)
         rows.append((obs, action, nxt, float(reward)))
         obs = nxt

@@ -15,9 +15,9 @@ from __future__ import annotations
 import argparse
 import json
 
-import gymnasium as gym
 import numpy as np
 import torch
+from fdiv_divergence import collect  # the same rollout loop (benchmarks/ is the script's folder)
 
 import sb3_uduc  # noqa: F401  (registers the UDUC/ IDs)
 from sb3_uduc import SACWithModel
@@ -37,19 +37,9 @@ def fit_of(path: str, env_id: str | None, steps: int, seed: int) -> dict[str, ob
     env_id = env_id or model.env_id
     if env_id is None:
         raise SystemExit(f"{path}: the model records no env ID; pass --env")
-    env = gym.make(env_id)
-    obs, _ = env.reset(seed=seed)
-    rows: list[tuple[np.ndarray, np.ndarray, np.ndarray, float]] = []
-    for _ in range(steps):
-        action, _ = model.predict(obs, deterministic=False)
-        nxt, reward, terminated, truncated, _ = env.step(action)
-        rows.append((obs, action, nxt, float(reward)))
-        obs = nxt
-        if terminated or truncated:
-            obs, _ = env.reset()
-    env.close()
     o, a, n, r = (
-        torch.as_tensor(np.asarray([row[i] for row in rows]), dtype=torch.float32) for i in range(4)
+        torch.as_tensor(x)
+        for x in collect(steps, seed, env_id, policy=lambda obs: model.predict(obs, deterministic=False)[0])
     )
     ens = model.ensemble
     with torch.no_grad():
@@ -64,7 +54,7 @@ def fit_of(path: str, env_id: str | None, steps: int, seed: int) -> dict[str, ob
         "model": path,
         "env_id": env_id,
         "loss": model.model_loss,
-        "return_per_1000_steps": round(float(np.sum([row[3] for row in rows])) * 1000 / steps, 1),
+        "return_per_1000_steps": round(float(r.sum()) * 1000 / steps, 1),
         "r2_median": round(float(np.nanmedian(r2)), 4),
         "r2_min": round(float(np.nanmin(r2)), 4),
         "r2_reward": round(float(r2[-1]), 4),

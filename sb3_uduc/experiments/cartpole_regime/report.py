@@ -91,6 +91,24 @@ def _spread_of_seeds(
     }
 
 
+def _paired(a: dict[int, float], b: dict[int, float]) -> dict[str, Any]:
+    """The paired per-seed difference ``a - b`` over the seeds both have: mean, bootstrap interval, values.
+
+    :param a: Robust-AUC per seed
+    :param b: Robust-AUC per seed of the reference
+    :return: ``mean_diff``, ``ci_lo``, ``ci_hi`` (NaN below 2 seeds), ``n_seeds``, ``per_seed`` (text)
+    """
+    diffs = [a[s] - b[s] for s in sorted(set(a) & set(b))]
+    lo, hi = bootstrap_mean_ci(diffs) if len(diffs) >= 2 else (float("nan"), float("nan"))
+    return {
+        "mean_diff": float(np.mean(diffs)) if diffs else float("nan"),
+        "ci_lo": lo,
+        "ci_hi": hi,
+        "n_seeds": len(diffs),
+        "per_seed": " ".join(f"{d:+.3f}" for d in diffs),
+    }
+
+
 def compute_tables(
     cfg: RegimeStudyConfig, rows: dict[str, dict[str, Any]]
 ) -> dict[str, list[dict[str, Any]]]:
@@ -121,20 +139,13 @@ def compute_tables(
                 continue
             for other in (m for m in PAIRED_BASELINES if m in aucs):
                 for axis in AXES:
-                    seeds = sorted(set(aucs["uduc"][axis]) & set(aucs[other][axis]))
-                    diffs = [aucs["uduc"][axis][s] - aucs[other][axis][s] for s in seeds]
-                    lo, hi = bootstrap_mean_ci(diffs) if len(diffs) >= 2 else (float("nan"), float("nan"))
                     paired_rows.append(
                         {
                             "sigma": sigma,
                             "epochs": epochs,
                             "pair": f"uduc - {other}",
                             "axis": axis,
-                            "mean_diff": float(np.mean(diffs)) if diffs else float("nan"),
-                            "ci_lo": lo,
-                            "ci_hi": hi,
-                            "n_seeds": len(diffs),
-                            "per_seed": " ".join(f"{d:+.3f}" for d in diffs),
+                            **_paired(aucs["uduc"][axis], aucs[other][axis]),
                         }
                     )
     ablation_rows: list[dict[str, Any]] = []
@@ -151,15 +162,13 @@ def compute_tables(
                     st = _stats(seed_aucs[axis], len(cfg.ablation_seeds))
                     row.update({f"{axis}_{k}": v for k, v in st.items()})
                     # paired per seed against the base UDUC (common random numbers: the same episodes)
-                    seeds = sorted(set(seed_aucs[axis]) & set(base_aucs[axis]))
-                    diffs = [seed_aucs[axis][s] - base_aucs[axis][s] for s in seeds]
-                    lo, hi = bootstrap_mean_ci(diffs) if len(diffs) >= 2 else (float("nan"), float("nan"))
+                    d = _paired(seed_aucs[axis], base_aucs[axis])
                     row.update(
                         {
-                            f"{axis}_diff_vs_base": float(np.mean(diffs)) if diffs else float("nan"),
-                            f"{axis}_diff_lo": lo,
-                            f"{axis}_diff_hi": hi,
-                            f"{axis}_diff_per_seed": " ".join(f"{d:+.3f}" for d in diffs),
+                            f"{axis}_diff_vs_base": d["mean_diff"],
+                            f"{axis}_diff_lo": d["ci_lo"],
+                            f"{axis}_diff_hi": d["ci_hi"],
+                            f"{axis}_diff_per_seed": d["per_seed"],
                         }
                     )
                 row.update(_spread_of_seeds(rows, regime, spec, cfg.ablation_seeds))
