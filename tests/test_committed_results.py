@@ -117,3 +117,27 @@ def test_results_md_quotes_the_cartpole_regime_tables():
         )
         checked += 1
     assert checked == 6 + 9
+
+
+def _study_table_tool():
+    import importlib.util
+
+    path = RESULTS.parents[1] / "tools" / "study_table.py"
+    spec = importlib.util.spec_from_file_location("study_table", path)
+    assert spec is not None and spec.loader is not None
+    module = importlib.util.module_from_spec(spec)
+    spec.loader.exec_module(module)
+    return module
+
+
+def test_results_md_sweep_blocks_are_the_committed_reports():
+    """Each study block of RESULTS.md is what ``tools/study_table.py`` prints from its committed folder."""
+    tool = _study_table_tool()
+    text = (RESULTS.parents[1] / "RESULTS.md").read_text()
+    assert tool.BLOCKS, "no blocks registered"
+    for name, marker in tool.BLOCKS.items():
+        assert (RESULTS / name / "cells.jsonl").is_file(), f"{name} is not committed"
+        a, b = tool.block(text, marker)
+        assert text[a:b] == tool.table(RESULTS / name), (
+            f"RESULTS.md's {marker} block is stale: rerun `python tools/study_table.py {name} {marker}`"
+        )

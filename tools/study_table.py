@@ -1,10 +1,10 @@
 """Rewrite a committed sweep's table in RESULTS.md (between ``<!-- MARKER -->`` and ``<!-- /MARKER -->``).
 
 Usage: ``python tools/study_table.py [FOLDER MARKER]`` after ``tools/merge_cells.py`` (or ``make results``) has
-recomputed ``docs/results/FOLDER/robust_auc.md``; the default is the walker study
-(``study-walker_stand study-table``), ``dr-walker_stand dr-table`` is the domain-randomization comparison. The
-block lists every training cell of the committed ``cells.jsonl`` (nominal median return, wall time and the host
-it ran on) and then the recomputed report.
+recomputed ``docs/results/FOLDER/robust_auc.md``; without arguments every block of :data:`BLOCKS` is rewritten
+(the walker study, the domain-randomization comparisons). The block lists every training cell of the committed
+``cells.jsonl`` (nominal median return, wall time and the host it ran on) and then the recomputed report.
+``tests/test_committed_results.py`` checks that RESULTS.md's blocks are what this prints.
 """
 
 from __future__ import annotations
@@ -21,6 +21,11 @@ ROOT = Path(__file__).resolve().parent.parent
 RESULTS = ROOT / "docs" / "results"
 # The host each training cell ran on, as RESULTS.md's "Where the cells are" list names them (seed 0: the 12-15
 # host, no note). Add a row when a cell runs on another machine or day.
+#: committed sweep folder -> the RESULTS.md marker of its block
+BLOCKS = {
+    "study-walker_stand": "study-table",
+    "dr-walker_stand": "dr-table",
+}
 HOSTS = {
     ("uduc", 1): "2026-12-21 host",
     ("nll", 1): "2026-12-21 host",
@@ -39,6 +44,9 @@ HOSTS = {
     ("sac-dr", 0): "2026-12-22 Zen 3 host",
     ("sac-dr", 1): "2026-12-22 Zen 3 host",
     ("sac-dr", 2): "2026-12-22 Zen 3 host",
+    ("nll-dr", 1): "2026-12-22 Zen 3 host",
+    ("nll-dr", 2): "2026-12-22 Zen 3 host",
+    ("uduc-dr", 2): "2026-12-22 Zen 3 host",
 }
 
 
@@ -76,20 +84,32 @@ def table(folder: Path) -> str:
     return "\n".join(lines) + "\n" + report + "\n"
 
 
-def main() -> None:
-    """Rewrite the block in RESULTS.md."""
-    args = sys.argv[1:] or ["study-walker_stand", "study-table"]
-    if len(args) != 2:
-        raise SystemExit(__doc__)
-    folder, marker = RESULTS / args[0], args[1]
-    path = ROOT / "RESULTS.md"
-    text = path.read_text()
+def block(text: str, marker: str) -> tuple[int, int]:
+    """Where the block of ``marker`` lies in RESULTS.md's text.
+
+    :param text: RESULTS.md's text
+    :param marker: the block's marker, e.g. ``"dr-table"``
+    :return: the start and end offsets of the text between the two markers
+    :raises SystemExit: when the markers are missing
+    """
     start, end = f"<!-- {marker} -->\n", f"<!-- /{marker} -->"
     if start not in text or end not in text:
-        raise SystemExit(f"{path} has no {start.strip()} ... {end} block")
-    a, b = text.index(start) + len(start), text.index(end)
-    path.write_text(text[:a] + table(folder) + text[b:])
-    print(f"rewrote the {marker} block of {path} from {folder}")
+        raise SystemExit(f"RESULTS.md has no {start.strip()} ... {end} block")
+    return text.index(start) + len(start), text.index(end)
+
+
+def main() -> None:
+    """Rewrite the block(s) in RESULTS.md."""
+    args = sys.argv[1:]
+    if len(args) not in (0, 2):
+        raise SystemExit(__doc__)
+    pairs = [(args[0], args[1])] if args else list(BLOCKS.items())
+    path = ROOT / "RESULTS.md"
+    for name, marker in pairs:
+        text = path.read_text()
+        a, b = block(text, marker)
+        path.write_text(text[:a] + table(RESULTS / name) + text[b:])
+        print(f"rewrote the {marker} block of {path} from {RESULTS / name}")
 
 
 if __name__ == "__main__":
