@@ -25,6 +25,7 @@ RESULTS = ROOT / "docs" / "results"
 BLOCKS = {
     "study-walker_stand": "study-table",
     "dr-walker_stand": "dr-table",
+    "dr-wide-walker_stand": "dr-wide-table",
 }
 HOSTS = {
     ("uduc", 1): "2026-12-21 host",
