@@ -101,7 +101,10 @@ def plot_testing_curves(
     auc_of = {(r["algo"], r["param"]): r for r in auc}
     ncols = min(4, max(1, len(params)))
     nrows = math.ceil(max(1, len(params)) / ncols)
-    fig, axes = plt.subplots(nrows, ncols, figsize=(4.2 * ncols, 3.4 * nrows), squeeze=False)
+    # More than four learners (e.g. a DR comparison): each legend goes under its plot instead of over the curves.
+    below = len(algos) > 4
+    height = 3.4 + (0.32 * len(algos) + 0.3 if below else 0.0)
+    fig, axes = plt.subplots(nrows, ncols, figsize=(4.2 * ncols, height * nrows), squeeze=False)
     colors = plt.rcParams["axes.prop_cycle"].by_key()["color"]
     any_flag = False
     for i, param in enumerate(params):
@@ -148,7 +151,10 @@ def plot_testing_curves(
             ax.set_ylim(0.0, max_reward * 1.02)
         ax.grid(alpha=0.3)
         if ax.get_legend_handles_labels()[0]:
-            ax.legend(fontsize=7, loc="best")
+            if below:
+                ax.legend(fontsize=7, loc="upper center", bbox_to_anchor=(0.5, -0.2), frameon=False)
+            else:
+                ax.legend(fontsize=7, loc="best")
     for k in range(len(params), nrows * ncols):
         axes[k // ncols][k % ncols].set_visible(False)
     if title:
