@@ -19,14 +19,16 @@ from sb3_uduc.envs import TASKS
 
 ROOT = Path(__file__).resolve().parent.parent
 RESULTS = ROOT / "docs" / "results"
-# The host each training cell ran on, as RESULTS.md's "Where the cells are" list names them (seed 0: the 12-15
-# host, no note). Add a row when a cell runs on another machine or day.
 #: committed sweep folder -> the RESULTS.md marker of its block
 BLOCKS = {
     "study-walker_stand": "study-table",
     "dr-walker_stand": "dr-table",
     "dr-wide-walker_stand": "dr-wide-table",
 }
+# The host each training cell ran on, as RESULTS.md's "Where the cells are" list names them (seed 0: the 12-15
+# host, no note); cells record no host. Add a row when a cell runs on another machine or day. The keys hold for
+# every folder: the DR folders copy the study's cells, and the narrow and wide DR cells of a seed ran on the same
+# host (key by folder too once they do not).
 HOSTS = {
     ("uduc", 1): "2026-12-21 host",
     ("nll", 1): "2026-12-21 host",
