@@ -18,6 +18,14 @@ COMMANDS: dict[str, tuple[str, str]] = {
         "sb3_uduc.experiments.cartpole_regime.cli",
         "the cart-pole regime study: members' noise x epochs, seeds, paired differences, ablations",
     ),
+    "model-check": (
+        "sb3_uduc.model_check.cli",
+        "fit ensembles with several losses on one policy's data and score them on perturbed tasks",
+    ),
+    "tune-reg": (
+        "sb3_uduc.model_check.tune_cli",
+        "the paper's coefficient protocol, automated: model-level screen, RL confirmation, choice",
+    ),
 }
 
 
