@@ -275,6 +275,9 @@ def run_check(
     :param set_params: set name -> ``(parameter, value)`` of the perturbed sets, recorded in the rows
     :param on_row: called with each new row (progress)
     :return: every row of ``rows_path`` (old and new)
+
+    Two processes may share ``rows_path`` (each appends whole lines): a fit another process has finished is
+    skipped, one it is still running is not known and is fitted again (the later row counts).
     """
     rows_path = Path(rows_path)
     done = {(r["setting"], int(r["seed"])) for r in read_rows(rows_path)}
@@ -282,6 +285,7 @@ def run_check(
     rows_path.parent.mkdir(parents=True, exist_ok=True)
     for setting in settings:
         for seed in seeds:
+            done |= {(r["setting"], int(r["seed"])) for r in read_rows(rows_path)}  # another process's rows
             if (setting.key, int(seed)) in done:
                 continue
             t0 = time.perf_counter()
