@@ -21,7 +21,13 @@ from stable_baselines3.common.buffers import ReplayBuffer
 from stable_baselines3.common.type_aliases import ReplayBufferSamples
 from stable_baselines3.common.vec_env import VecNormalize
 
-__all__ = ["MixedReplaySampler", "ModelReplayBuffer", "buffer_transitions", "sample_observations"]
+__all__ = [
+    "MixedReplaySampler",
+    "ModelReplayBuffer",
+    "buffer_transitions",
+    "sample_observations",
+    "with_discounts",
+]
 
 
 class ModelReplayBuffer(ReplayBuffer):
@@ -192,17 +198,30 @@ class MixedReplaySampler:
     concatenates them (real rows first). While the synthetic buffer is empty every row is real. Any
     algorithm whose ``train()`` calls ``self.replay_buffer.sample(batch_size, env=...)`` can use it.
 
+    With an n-step real buffer (SB3's ``NStepReplayBuffer``: ``n_steps > 1``) the real rows carry their
+    bootstrap ``discounts`` (``gamma ** k``, k <= n); the synthetic rows are one-step model transitions, so
+    their discount is ``gamma`` (given as ``gamma``): each row's TD target is then its own k-step target.
+
     :param real_buffer: the algorithm's real replay buffer (``D_env``)
     :param synthetic_buffer: the model buffer (``D_model``)
     :param real_ratio: fraction of each batch drawn from the real buffer, in ``[0, 1]``
+    :param gamma: the one-step discount of the synthetic rows when the real rows carry ``discounts``
+        (``None``: mixing n-step real rows with synthetic rows is an error)
     """
 
-    def __init__(self, real_buffer: ReplayBuffer, synthetic_buffer: ReplayBuffer, real_ratio: float) -> None:
+    def __init__(
+        self,
+        real_buffer: ReplayBuffer,
+        synthetic_buffer: ReplayBuffer,
+        real_ratio: float,
+        gamma: float | None = None,
+    ) -> None:
         if not 0.0 <= float(real_ratio) <= 1.0:
             raise ValueError(f"real_ratio must be in [0, 1], got {real_ratio!r}")
         self.real_buffer = real_buffer
         self.synthetic_buffer = synthetic_buffer
         self.real_ratio = float(real_ratio)
+        self.gamma = None if gamma is None else float(gamma)
         #: rows drawn from each buffer by the last :meth:`sample`
         self.last_counts: tuple[int, int] = (0, 0)
 
@@ -235,6 +254,8 @@ class MixedReplaySampler:
             parts.append(self.synthetic_buffer.sample(n_syn, env=env))
         if len(parts) == 1:
             return parts[0]
+        if self.gamma is not None and parts[0].discounts is not None and parts[1].discounts is None:
+            parts[1] = with_discounts(parts[1], self.gamma)
         return concat_samples(parts)
 
     def size(self) -> int:
@@ -248,11 +269,22 @@ class MixedReplaySampler:
         return getattr(self.real_buffer, name)
 
 
+def with_discounts(samples: ReplayBufferSamples, gamma: float) -> ReplayBufferSamples:
+    """One-step samples with their bootstrap discount made explicit (``discounts = gamma`` per row).
+
+    :param samples: samples without ``discounts``
+    :param gamma: the discount factor
+    :return: the same samples with ``discounts`` of shape ``[batch, 1]``
+    """
+    discounts = th.full_like(samples.rewards, float(gamma))
+    return samples._replace(discounts=discounts)
+
+
 def concat_samples(parts: list[ReplayBufferSamples]) -> ReplayBufferSamples:
     """Concatenate SB3 replay samples along the batch axis.
 
     ``discounts`` (n-step buffers) is kept only when every part has it; mixing parts with and without
-    it is rejected (the missing discounts cannot be inferred here).
+    it is rejected (the missing discounts cannot be inferred here: see :func:`with_discounts`).
 
     :param parts: samples to join
     :return: one ``ReplayBufferSamples``

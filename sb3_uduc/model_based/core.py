@@ -30,6 +30,7 @@ from collections.abc import Mapping
 from typing import TYPE_CHECKING, Any, ClassVar, TypeVar
 
 import torch as th
+from gymnasium import spaces
 from stable_baselines3.common.callbacks import BaseCallback, CallbackList, ConvertCallback
 from stable_baselines3.common.type_aliases import MaybeCallback
 from stable_baselines3.common.utils import update_learning_rate
@@ -252,9 +253,54 @@ class ModelBasedMixin(ModelRollouts, ModelPersistence, RealTransitionCheck, _Bas
 
     # ------------------------------------------------------------------ setup
     def _setup_model(self) -> None:
+        self._check_base_arguments()
         super()._setup_model()
         self._apply_ent_coef_lr()
         self._setup_dynamics()
+
+    def _check_base_arguments(self) -> None:
+        """Refuse, before anything is built, the base algorithm's arguments that model-based training cannot use.
+
+        The table of every argument and why it works or not is in ``docs/learners.md`` ("Arguments").
+
+        :raises ValueError: for a non-flat observation space, an image or dict policy,
+            ``optimize_memory_usage=True`` or a dict / HER replay buffer class
+        """
+        from stable_baselines3.common.buffers import DictReplayBuffer, ReplayBuffer
+
+        name = type(self).__name__
+        obs_space = self.observation_space
+        if obs_space is not None and not (isinstance(obs_space, spaces.Box) and len(obs_space.shape) == 1):
+            raise ValueError(
+                f"{name} needs a flat Box observation space (the dynamics model predicts a vector), got {obs_space}"
+            )
+        for alias in ("CnnPolicy", "MultiInputPolicy"):
+            refused = self.policy_aliases.get(alias)
+            if (
+                isinstance(self.policy_class, type)
+                and refused is not None
+                and issubclass(self.policy_class, refused)
+            ):
+                raise ValueError(
+                    f"{name} does not support {alias} (the dynamics model works on flat vector observations); "
+                    "valid policies: 'MlpPolicy' or another subclass of its policy class"
+                )
+        if self.optimize_memory_usage:
+            raise ValueError(
+                f"{name} does not support optimize_memory_usage=True: the model is fit on every stored "
+                "transition's next observation, which that buffer does not keep at episode ends; "
+                "use optimize_memory_usage=False"
+            )
+        buffer_class = self.replay_buffer_class
+        if buffer_class is not None and (
+            not (isinstance(buffer_class, type) and issubclass(buffer_class, ReplayBuffer))
+            or issubclass(buffer_class, DictReplayBuffer)
+        ):
+            raise ValueError(
+                f"{name} does not support replay_buffer_class={getattr(buffer_class, '__name__', buffer_class)}: "
+                "the model is fit on a flat ReplayBuffer; valid choices: None, ReplayBuffer, NStepReplayBuffer "
+                "or another subclass of ReplayBuffer (not DictReplayBuffer/HerReplayBuffer)"
+            )
 
     def _apply_ent_coef_lr(self) -> None:
         """Set the entropy temperature's learning rate to ``ent_coef_lr`` (learners with one)."""
@@ -272,7 +318,9 @@ class ModelBasedMixin(ModelRollouts, ModelPersistence, RealTransitionCheck, _Bas
         """
         real = self.replay_buffer
         assert real is not None and self.synthetic_buffer is not None
-        self.replay_buffer = MixedReplaySampler(real, self.synthetic_buffer, float(self.real_ratio))  # type: ignore[assignment]
+        self.replay_buffer = MixedReplaySampler(  # type: ignore[assignment]
+            real, self.synthetic_buffer, float(self.real_ratio), gamma=float(self.gamma)
+        )
         t0 = time.perf_counter()
         try:
             self._learner_train(gradient_steps, batch_size)
