@@ -2,7 +2,13 @@
 
 from __future__ import annotations
 
+import csv
 import json
+import os
+import signal
+import subprocess
+import sys
+from pathlib import Path
 
 import numpy as np
 import pytest
@@ -118,21 +124,22 @@ def test_train_cli_resume_continues_from_the_checkpoint(tmp_path, capsys):
     from sb3_uduc.train.driver import main as train_main
 
     run = tmp_path / "sac_with_model" / "Pendulum-v1_0"
-    # an interrupted run: stop right after the checkpoint at step 150
-    with pytest.raises(KeyboardInterrupt):
-        from sb3_uduc.train.run_folders import RunCheckpoint
+    # an interrupted run: Ctrl-C right after the checkpoint at step 150 (in-process; tests below use a child)
+    from sb3_uduc.train.run_folders import RunCheckpoint
 
-        original = RunCheckpoint.save
+    original = RunCheckpoint._on_step
 
-        def save_then_stop(self):
-            original(self)
+    def step_then_stop(self):
+        original(self)
+        if self.num_timesteps == 150:
             raise KeyboardInterrupt
+        return True
 
-        RunCheckpoint.save = save_then_stop
-        try:
-            train_main(_train_argv(tmp_path))
-        finally:
-            RunCheckpoint.save = original
+    RunCheckpoint._on_step = step_then_stop
+    try:
+        assert train_main(_train_argv(tmp_path)) == 130
+    finally:
+        RunCheckpoint._on_step = original
     assert json.loads((run / "checkpoint.json").read_text())["num_timesteps"] == 150
     assert not (run / "results.json").exists()
     assert train_main(["--resume", str(run), "--no-progress", "--eval-episodes", "1"]) == 0
@@ -141,7 +148,7 @@ def test_train_cli_resume_continues_from_the_checkpoint(tmp_path, capsys):
     assert results["resumed_at"] == 150 and results["n_timesteps"] == 300
     model = SACWithModel.load(run / "model.zip")
     assert model.num_timesteps == 300 and model._n_model_updates == 3  # at 100 (before the stop), 200, 300
-    assert (run / "progress_until_150.csv").is_file() and (run / "progress.csv").is_file()
+    assert not list(run.glob("progress_until_*")) and (run / "progress.csv").is_file()  # one continued log
     # a finished run, a missing folder and a contradicting --env are refused with one line
     assert train_main(["--resume", str(run)]) == 2
     assert "has finished" in capsys.readouterr().err
@@ -149,3 +156,96 @@ def test_train_cli_resume_continues_from_the_checkpoint(tmp_path, capsys):
     assert "no config.yml" in capsys.readouterr().err
     assert train_main([]) == 2
     assert "--env is required" in capsys.readouterr().err
+
+
+# --------------------------------------------------------------------------- killed and interrupted runs
+#: A test-only child: ``python child.py STEP SIGNAL ARGV...`` runs ``train`` and sends itself SIGNAL (``SIGKILL``:
+#: kill -9; ``SIGINT``: Ctrl-C) from inside the training loop when the env step reaches STEP, so the kill point is
+#: exact (no sleep-and-poll).
+_CHILD = """
+import os, signal, sys
+from sb3_uduc.train.run_folders import RunCheckpoint
+step, sig = int(sys.argv[1]), getattr(signal, sys.argv[2])
+original = RunCheckpoint._on_step
+def on_step(self):
+    if self.num_timesteps == step:
+        os.kill(os.getpid(), sig)
+    return original(self)
+RunCheckpoint._on_step = on_step
+from sb3_uduc.train.driver import main
+sys.exit(main(sys.argv[3:]))
+"""
+
+
+def _child(tmp_path: Path, step: int, sig: str, argv: list[str]) -> subprocess.CompletedProcess[str]:
+    script = tmp_path / "child.py"
+    script.write_text(_CHILD)
+    env = {**os.environ, "PYTHONPATH": str(Path(__file__).resolve().parents[1]), "OMP_NUM_THREADS": "1"}
+    cmd = [sys.executable, str(script), str(step), sig, *argv]
+    return subprocess.run(cmd, capture_output=True, text=True, env=env, timeout=600, check=False)
+
+
+def _csv_rows(path: Path) -> list[dict[str, str]]:
+    lines = path.read_text().splitlines()
+    return list(csv.DictReader(lines[1:] if lines[0].startswith("#") else lines))
+
+
+def _steps(path: Path) -> list[int]:
+    return [int(float(r["time/total_timesteps"])) for r in _csv_rows(path) if r["time/total_timesteps"]]
+
+
+def _argv(tmp_path: Path, n: int, save_freq: int, *extra: str) -> list[str]:
+    argv = _train_argv(tmp_path, *extra)
+    argv[argv.index("-n") + 1], argv[argv.index("--save-freq") + 1] = str(n), str(save_freq)
+    return argv
+
+
+@pytest.mark.slow
+def test_a_resumed_run_logs_like_one_uninterrupted_run(tmp_path):
+    """kill -9 at step 450 after the checkpoint at 250: the rows of steps 251-450 go, the rest continues."""
+    from sb3_uduc.train.driver import main as train_main
+
+    run = tmp_path / "sac_with_model" / "Pendulum-v1_0"
+    killed = _child(tmp_path, 450, "SIGKILL", _argv(tmp_path, 600, 250))
+    assert killed.returncode == -signal.SIGKILL, killed.stderr[-2000:]
+    state = json.loads((run / "checkpoint.json").read_text())
+    assert state["num_timesteps"] == 250 and state["monitor_episodes"] == 1 and state["wall_time_s"] > 0
+    before = _csv_rows(run / "monitor.csv")
+    steps_before = _steps(run / "progress.csv")
+    assert [int(r["l"]) for r in before] == [200, 200]  # episodes ended at 200 and 400 (the latter is lost)
+    assert any(250 < s <= 450 for s in steps_before)  # rows of the lost work
+
+    assert train_main(["--resume", str(run), "--no-progress", "--eval-episodes", "1"]) == 0
+    monitor = _csv_rows(run / "monitor.csv")
+    # the episode of part one that ended before the checkpoint, then part two's (its env restarts at step 250)
+    assert monitor[0] == before[0] and [int(r["l"]) for r in monitor] == [200, 200]
+    times = [float(r["t"]) for r in monitor]
+    assert times[1] > times[0] and times[1] >= state["monitor_time_s"]  # one clock over both parts
+    steps = _steps(run / "progress.csv")
+    assert [s for s in steps if s <= 250] == [s for s in steps_before if s <= 250]
+    assert not set(steps) & {s for s in steps_before if 250 < s <= 450}  # the lost rows are gone
+    assert steps == sorted(set(steps)) and steps[-1] == 600
+    results = json.loads((run / "results.json").read_text())
+    assert results["resumed_at"] == 250
+    # wall time and its breakdown over the same parts (up to the checkpoint, then from it)
+    assert results["wall_time_s"] >= state["wall_time_s"]
+    assert results["wall_time_s"] >= sum(results["timings"].values())
+
+
+@pytest.mark.slow
+def test_ctrl_c_writes_a_checkpoint_and_prints_one_line(tmp_path):
+    """Ctrl-C before the first checkpoint: one line naming the step and the --resume command, and it resumes."""
+    from sb3_uduc.train.driver import main as train_main
+
+    run = tmp_path / "sac_with_model" / "Pendulum-v1_0"
+    interrupted = _child(tmp_path, 130, "SIGINT", _argv(tmp_path, 300, 250))
+    assert interrupted.returncode == 130, interrupted.stderr[-2000:]
+    lines = interrupted.stderr.strip().splitlines()
+    assert lines == [
+        f"interrupted at step 130: checkpoint written; resume with: python -m sb3_uduc train --resume {run}"
+    ]
+    assert "Traceback" not in interrupted.stdout
+    assert json.loads((run / "checkpoint.json").read_text())["num_timesteps"] == 130
+    assert train_main(["--resume", str(run), "--no-progress", "--eval-episodes", "1"]) == 0
+    model = SACWithModel.load(run / "model.zip")
+    assert model.num_timesteps == 300 and model._n_model_updates == 3  # at 100 (before Ctrl-C), 200, 300

@@ -71,18 +71,19 @@ def test_resume_rebuilds_the_same_randomized_env(tmp_path, env_calls, capsys):
     from sb3_uduc.train.run_folders import RunCheckpoint
 
     run = tmp_path / "sac_with_model" / "UDUC_CartpoleBalance-v0-dr_0"
-    original = RunCheckpoint.save
+    original = RunCheckpoint._on_step
 
-    def save_then_stop(self):
+    def step_then_stop(self):  # Ctrl-C right after the checkpoint at step 150
         original(self)
-        raise KeyboardInterrupt
+        if self.num_timesteps == 150:
+            raise KeyboardInterrupt
+        return True
 
-    RunCheckpoint.save = save_then_stop
+    RunCheckpoint._on_step = step_then_stop
     try:
-        with pytest.raises(KeyboardInterrupt):
-            main(_argv(tmp_path, "--randomize", "narrow"))
+        assert main(_argv(tmp_path, "--randomize", "narrow")) == 130
     finally:
-        RunCheckpoint.save = original
+        RunCheckpoint._on_step = original
     assert json.loads((run / "checkpoint.json").read_text())["num_timesteps"] == 150
     env_calls.clear()
     # --randomize that contradicts the run's ranges is refused; the same ranges (or none) are the run's

@@ -26,7 +26,9 @@ unrandomized ``--env``.
 Run folders are never overwritten: when ``<env>_<seed>`` already holds a run, the next free
 ``<env>_<seed>_<k>`` (k = 2, 3, ...) is used and printed. ``--resume RUN_FOLDER`` continues an interrupted
 run from its checkpoint (model, replay buffers, schedule) to the ``n_timesteps`` in its ``config.yml``, with
-SB3's resume semantics (``learn(reset_num_timesteps=False)``; the env is reset). The final evaluation plays
+SB3's resume semantics (``learn(reset_num_timesteps=False)``; the env is reset); its logs read like one
+uninterrupted run (the rows written after the checkpoint are dropped, times add up over the parts). Ctrl-C
+writes a checkpoint and prints one line with the step and the ``--resume`` command. The final evaluation plays
 ``--eval-episodes`` deterministic episodes on an env seeded with ``EVAL_SEED_OFFSET + seed``, so identical
 models get identical scores.
 

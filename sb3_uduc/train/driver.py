@@ -6,19 +6,47 @@ from __future__ import annotations
 import argparse
 import importlib.util
 import json
+import shlex
+import signal
 import time
 from collections.abc import Sequence
 from typing import Any
 
 from sb3_uduc.allocator import tune_malloc_from_env
 from sb3_uduc.train.arguments import build_parser, check_args
-from sb3_uduc.train.run_folders import RunCheckpoint, resume_run, setup_run
+from sb3_uduc.train.run_folders import ContinuedCSVOutputFormat, RunCheckpoint, resume_run, setup_run
 
-__all__ = ["EVAL_SEED_OFFSET", "TrainConfigError", "main", "run"]
+__all__ = ["EVAL_SEED_OFFSET", "TrainConfigError", "TrainInterrupted", "main", "run"]
 
 
 class TrainConfigError(ValueError):
     """The command line, zoo entry or env ID is invalid (raised before training starts)."""
+
+
+class TrainInterrupted(Exception):
+    """Ctrl-C (SIGINT) during training: a checkpoint was written; the message is the one line to print.
+
+    :param step: the env step of the checkpoint
+    :param run_dir: the run folder (``--resume`` continues it)
+    """
+
+    def __init__(self, step: int, run_dir: Any) -> None:
+        self.step = int(step)
+        self.run_dir = run_dir
+        super().__init__(
+            f"interrupted at step {self.step}: checkpoint written; resume with: "
+            f"python -m sb3_uduc train --resume {shlex.quote(str(run_dir))}"
+        )
+
+
+def _close_progress_bars() -> None:
+    """Close SB3's tqdm/rich progress bar of an interrupted ``learn()`` (it is left open otherwise)."""
+    try:
+        from tqdm import tqdm
+    except ImportError:  # pragma: no cover - the progress bar needs tqdm
+        return
+    for bar in list(getattr(tqdm, "_instances", [])):
+        bar.close()
 
 
 #: The final evaluation's env is seeded with ``EVAL_SEED_OFFSET + --seed`` (apart from the training seeds).
@@ -34,12 +62,8 @@ def run(args: argparse.Namespace) -> dict[str, Any]:
     import torch
     from rich.console import Console
     from rich.table import Table
-    from stable_baselines3.common.evaluation import evaluate_policy
     from stable_baselines3.common.logger import configure
-    from stable_baselines3.common.monitor import Monitor
-    from stable_baselines3.common.vec_env import DummyVecEnv
 
-    from sb3_uduc.envs import make_env
     from sb3_uduc.evaluation.dr import describe_dr_ranges
 
     console = Console()
@@ -51,11 +75,15 @@ def run(args: argparse.Namespace) -> dict[str, Any]:
         msg = str(exc.args[0]) if isinstance(exc, KeyError) and exc.args else str(exc)
         raise TrainConfigError(msg) from exc
     done = int(model.num_timesteps)
-    formats = ["csv"] + (["stdout"] if args.verbose else [])
+    formats = ["stdout"] if args.verbose else []
     has_tb = importlib.util.find_spec("tensorboard") is not None
     if has_tb:
         formats.append("tensorboard")
-    model.set_logger(configure(str(run_dir), formats))
+    logger = configure(str(run_dir), formats)
+    # progress.csv continues a resumed run's rows (SB3's csv format would truncate them)
+    logger.output_formats.append(ContinuedCSVOutputFormat(str(run_dir / "progress.csv")))
+    model.set_logger(logger)
+    resume_state: dict[str, Any] = (getattr(args, "resume_state", None) or {}) if done else {}
     dr_ranges = getattr(args, "dr_ranges", None)
     console.print(
         f"[bold]{args.algo}[/bold] on [cyan]{args.env}[/cyan] for {n_timesteps} steps "
@@ -65,20 +93,68 @@ def run(args: argparse.Namespace) -> dict[str, Any]:
         + ("" if has_tb else "  [dim](tensorboard not installed: csv logs only)[/dim]")
     )
     save_freq = args.save_freq if args.save_freq is not None else max(1000, n_timesteps // 10)
-    callback = RunCheckpoint(run_dir, save_freq) if save_freq > 0 else None
-    t0 = time.perf_counter()
-    model.learn(
-        total_timesteps=n_timesteps - done,
-        callback=callback,
-        log_interval=args.log_interval,
-        progress_bar=not args.no_progress,
-        reset_num_timesteps=done == 0,
-    )
-    wall = time.perf_counter() - t0
-    model.dump_logs()  # a last row with the final model/* and train/* values
-    model.save(run_dir / "model.zip")
-    if args.save_replay_buffer:
-        model.save_replay_buffer(run_dir / "replay_buffer.pkl")
+    t0 = time.perf_counter() - float(resume_state.get("wall_time_s", 0.0))  # wall time over all parts
+    checkpoint = RunCheckpoint(run_dir, save_freq, t0, int(resume_state.get("monitor_episodes", 0)))
+    try:  # Ctrl-C from here until results.json exists: a checkpoint and one line (see TrainInterrupted)
+        model.learn(
+            total_timesteps=n_timesteps - done,
+            callback=checkpoint,
+            log_interval=args.log_interval,
+            progress_bar=not args.no_progress,
+            reset_num_timesteps=done == 0,
+        )
+        wall = time.perf_counter() - t0
+        model.dump_logs()  # a last row with the final model/* and train/* values
+        model.save(run_dir / "model.zip")
+        if args.save_replay_buffer:
+            model.save_replay_buffer(run_dir / "replay_buffer.pkl")
+        results = _results(args, model, n_timesteps, wall, done, dr_ranges)
+        (run_dir / "results.json").write_text(json.dumps(results, indent=2))
+    except KeyboardInterrupt:
+        _close_progress_bars()
+        previous = signal.signal(signal.SIGINT, signal.SIG_IGN)  # a second Ctrl-C must not cut the save
+        try:
+            checkpoint.save(model)
+        finally:
+            signal.signal(signal.SIGINT, previous)
+        raise TrainInterrupted(model.num_timesteps, run_dir) from None
+    timings: dict[str, float] = results["timings"]
+
+    table = Table(title=f"{args.algo} on {args.env}")
+    table.add_column("quantity")
+    table.add_column("value", justify="right")
+    table.add_row("env steps", str(n_timesteps))
+    table.add_row("wall time (s)", f"{wall:.1f}")
+    for key, value in timings.items():
+        table.add_row(f"  {key} (s)", f"{value:.1f}")
+    if "eval_mean_return" in results:
+        table.add_row(
+            f"eval return ({args.eval_episodes} ep.)",
+            f"{results['eval_mean_return']:.1f} ± {results['eval_std_return']:.1f}",
+        )
+    table.add_row("output", str(run_dir))
+    console.print(table)
+    return results
+
+
+def _results(
+    args: argparse.Namespace, model: Any, n_timesteps: int, wall: float, done: int, dr_ranges: Any
+) -> dict[str, Any]:
+    """The content of ``results.json``: the run, its wall time and timings, and the seeded final evaluation.
+
+    :param args: the parsed arguments
+    :param model: the trained model
+    :param n_timesteps: env steps of the run
+    :param wall: wall time of the run (all parts of a resumed run)
+    :param done: the step it was resumed at (0: not resumed)
+    :param dr_ranges: the domain randomization ranges (``None``: none)
+    :return: the results
+    """
+    from stable_baselines3.common.evaluation import evaluate_policy
+    from stable_baselines3.common.monitor import Monitor
+    from stable_baselines3.common.vec_env import DummyVecEnv
+
+    from sb3_uduc.envs import make_env
 
     timings: dict[str, float] = dict(getattr(model, "timings", {}))
     results: dict[str, Any] = {
@@ -87,7 +163,7 @@ def run(args: argparse.Namespace) -> dict[str, Any]:
         "variant": args.variant or "paper",
         "seed": args.seed,
         "n_timesteps": n_timesteps,
-        "wall_time_s": wall,
+        "wall_time_s": wall,  # of all parts of a resumed run, like the timings (lost work excluded)
         "timings": timings,
     }
     if dr_ranges:
@@ -107,22 +183,6 @@ def run(args: argparse.Namespace) -> dict[str, Any]:
                 "eval_seed": EVAL_SEED_OFFSET + int(args.seed),
             }
         )
-    (run_dir / "results.json").write_text(json.dumps(results, indent=2))
-
-    table = Table(title=f"{args.algo} on {args.env}")
-    table.add_column("quantity")
-    table.add_column("value", justify="right")
-    table.add_row("env steps", str(n_timesteps))
-    table.add_row("wall time (s)", f"{wall:.1f}")
-    for key, value in timings.items():
-        table.add_row(f"  {key} (s)", f"{value:.1f}")
-    if "eval_mean_return" in results:
-        table.add_row(
-            f"eval return ({args.eval_episodes} ep.)",
-            f"{results['eval_mean_return']:.1f} ± {results['eval_std_return']:.1f}",
-        )
-    table.add_row("output", str(run_dir))
-    console.print(table)
     return results
 
 
@@ -130,7 +190,7 @@ def main(argv: Sequence[str] | None = None) -> int:
     """Entry point of ``python -m sb3_uduc train``.
 
     :param argv: arguments without the program name (default: ``sys.argv[2:]`` via the dispatcher)
-    :return: exit code (0 on success, 2 on a configuration error, printed as one line)
+    :return: exit code (0 on success, 2 on a configuration error, 130 on Ctrl-C; each printed as one line)
     """
     import sys
 
@@ -141,4 +201,10 @@ def main(argv: Sequence[str] | None = None) -> int:
     except TrainConfigError as exc:
         print(f"error: {exc}", file=sys.stderr)
         return 2
+    except TrainInterrupted as exc:
+        print(exc, file=sys.stderr)
+        return 130
+    except KeyboardInterrupt:
+        print("interrupted before training started: nothing to resume", file=sys.stderr)
+        return 130
     return 0
