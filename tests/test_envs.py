@@ -216,6 +216,92 @@ def test_on_demand_registration_and_kwargs_route():
     env3.close()
 
 
+# Off-grid values from issue 29: gymnasium's own lookup answered "Did you mean: CartpoleBalance-mass0.05?".
+OFF_GRID_IDS = [
+    "UDUC/CartpoleBalance-mass5-v0",
+    "UDUC/WalkerWalk-damping7-v0",
+    "UDUC/WalkerStand-thigh9-v0",
+    "UDUC/HumanoidWalk-head0.111-friction0.3-v0",
+]
+
+
+@pytest.mark.parametrize("env_id", OFF_GRID_IDS)
+@pytest.mark.filterwarnings("ignore::sb3_uduc.envs.OutOfTestRangeWarning")
+def test_plain_gymnasium_spec_accepts_every_valid_suite_id(env_id):
+    gymnasium.registry.pop(env_id, None)  # as in a fresh process
+    spec = gymnasium.spec(env_id)
+    assert spec.id == env_id
+    assert spec.kwargs["id_params"] == parse_env_id(env_id)[1]
+
+
+def test_plain_gymnasium_make_and_make_vec_accept_on_demand_ids_with_kwargs():
+    env_id = "UDUC/CartpoleBalance-mass5-v0"
+    gymnasium.registry.pop(env_id, None)
+    env = gymnasium.make(env_id, pole_length=2.0)
+    assert env.spec is not None and env.spec.id == env_id
+    assert (env.unwrapped.pole_mass, env.unwrapped.pole_length) == (5.0, 2.0)
+    env.close()
+    with pytest.raises(EnvSpecError, match="contradicts"):
+        gymnasium.make(env_id, pole_mass=2.0)
+    gymnasium.registry.pop("UDUC/CartpoleBalance-mass6-v0", None)
+    vec = gymnasium.make_vec("UDUC/CartpoleBalance-mass6-v0", num_envs=2)
+    assert vec.num_envs == 2
+    vec.close()
+    env = gymnasium.make("sb3_uduc:UDUC/CartpoleBalance-mass7-v0")  # gymnasium's "module:ID" form
+    assert env.unwrapped.pole_mass == 7.0
+    env.close()
+
+
+@pytest.mark.parametrize(
+    ("env_id", "match"),
+    [
+        ("UDUC/WalkerStand-thigh-0.4-v0", "must be > 0"),
+        ("UDUC/WalkerWalk-damping-7-v0", "must be >= 0"),
+        ("UDUC/CartpoleBalance-mass0-v0", "must be > 0"),
+        ("UDUC/WalkerStnd-thigh0.4-v0", "did you mean 'UDUC/WalkerStand-thigh0.4-v0'"),
+    ],
+)
+@pytest.mark.parametrize("lookup", ["make", "spec"])
+def test_plain_gymnasium_gives_the_suites_error_for_invalid_ids(env_id, match, lookup, monkeypatch):
+    import sb3_uduc.envs.dmc as dmc
+
+    monkeypatch.setattr(dmc, "build_physics", lambda *a, **k: pytest.fail("MuJoCo touched before validation"))
+    with pytest.raises(EnvSpecError, match=match) as info:
+        getattr(gymnasium, lookup)(env_id)
+    assert "Did you mean" not in str(info.value)  # gymnasium's guess at another registered value
+    assert env_id not in gymnasium.registry
+
+
+def test_gymnasium_still_resolves_ids_through_the_wrapped_lookups():
+    """Fails when a gymnasium release stops routing make/make_vec/spec through the lookups the hook wraps."""
+    import gymnasium.envs.registration as registration
+
+    from sb3_uduc.envs import GYMNASIUM_LOOKUPS
+
+    for name in GYMNASIUM_LOOKUPS:
+        assert getattr(registration, name).__sb3_uduc_on_demand__
+    assert gymnasium.spec is registration.spec and gymnasium.envs.spec is registration.spec
+    for function in (registration.make, registration.make_vec):
+        assert function.__globals__ is vars(registration) and "_find_spec" in function.__code__.co_names
+    assert gymnasium.make is registration.make and gymnasium.make_vec is registration.make_vec
+    from sb3_uduc.envs import install_gymnasium_hook
+
+    install_gymnasium_hook()  # idempotent: no second wrapper
+    assert not getattr(registration._find_spec.__wrapped__, "__sb3_uduc_on_demand__", False)
+
+
+def test_one_out_of_range_value_warns_once_per_make():
+    with warnings.catch_warnings(record=True) as caught:
+        warnings.simplefilter("always")
+        make_env("UDUC/WalkerStand-thigh0.81-v0").close()
+        make_env("UDUC/CartpoleBalance-v0", pole_mass=20.0).close()
+        gymnasium.make("UDUC/WalkerStand-v0", torso_length=0.9).close()
+    messages = [str(w.message) for w in caught if issubclass(w.category, OutOfTestRangeWarning)]
+    assert len(messages) == 3, messages
+    assert "thigh_length=0.81" in messages[0] and "pole_mass=20.0" in messages[1]
+    assert "torso_length=0.9" in messages[2]
+
+
 def test_register_envs_is_idempotent_and_exposed_at_top_level():
     from sb3_uduc.envs import register_envs
 

@@ -8,7 +8,9 @@ Registration mechanism (gymnasium 1.x has no entry-point plugins):
   ``gymnasium.make`` works on all of them.
 * Any other value or combination (``UDUC/WalkerWalk-thigh0.3-friction1.2-v0``) is registered on demand by
   :func:`ensure_registered`; :func:`make_env` (used by every project entry point: SACWithModel, the eval
-  sweep, the CLIs) calls it before ``gymnasium.make``.
+  sweep, the CLIs) calls it before ``gymnasium.make``, and :func:`install_gymnasium_hook` (called by
+  :func:`register_envs`) makes plain ``gymnasium.make`` / ``make_vec`` / ``spec`` call it too, so an invalid
+  ``UDUC/`` ID gets the suite's own error instead of gymnasium's guess at another registered value.
 * Keyword arguments work on every ID: ``gymnasium.make("UDUC/WalkerStand-v0", thigh_length=0.4)``.
 * Domain randomization (new parameters at every reset): ``make_env("UDUC/WalkerStand-v0",
   randomize={"thigh_length": (0.15, 0.4)})`` returns a :class:`~sb3_uduc.envs.randomized.RandomizedEnv`
@@ -28,6 +30,7 @@ is installed, else ``disabled`` (envs work, ``render()`` raises a clear
 from __future__ import annotations
 
 import difflib
+import functools
 import importlib
 import os
 import sys
@@ -79,6 +82,7 @@ __all__ = [
     "format_env_id",
     "format_value",
     "get_task",
+    "install_gymnasium_hook",
     "is_uduc_id",
     "make_env",
     "parse_env_id",
@@ -129,12 +133,64 @@ def ensure_registered(env_id: str) -> str:
 
 
 def register_envs() -> None:
-    """Register the base IDs, the paper's whole test grid and :data:`EXAMPLE_IDS` (idempotent; no MuJoCo)."""
+    """Register the base IDs, the paper's whole test grid and :data:`EXAMPLE_IDS`, and install
+    :func:`install_gymnasium_hook` for every other suite ID (idempotent; no MuJoCo)."""
     for spec in TASKS.values():
         _register(spec.base_id, spec, {})
     for env_id in (*all_grid_ids(include_rwrl=True), *EXAMPLE_IDS):
         spec, params = parse_env_id(env_id)
         _register(env_id, spec, params)
+    install_gymnasium_hook()
+
+
+#: The gymnasium functions that look a string ID up in the registry, wrapped by :func:`install_gymnasium_hook`:
+#: ``_find_spec`` (behind ``make`` and ``make_vec``) and ``spec`` (also re-exported by ``gymnasium`` and
+#: ``gymnasium.envs``). Both call ``registry.get(id)`` first and, on a miss, raise ``NameNotFound`` with
+#: gymnasium's "Did you mean" guess.
+GYMNASIUM_LOOKUPS: tuple[str, ...] = ("_find_spec", "spec")
+
+
+def _register_on_demand(env_id: object) -> None:
+    """Register an unregistered ``UDUC/`` ID (also in gymnasium's ``"module:ID"`` form); raise its error if invalid."""
+    if not isinstance(env_id, str):
+        return
+    name = env_id.rpartition(":")[2]
+    if name.startswith(f"{NAMESPACE}/") and name not in gymnasium.registry:
+        ensure_registered(name)
+
+
+def _on_demand(lookup: Callable[..., Any]) -> Callable[..., Any]:
+    @functools.wraps(lookup)
+    def lookup_with_suite_ids(env_id: Any, *args: Any, **kwargs: Any) -> Any:
+        _register_on_demand(env_id)
+        return lookup(env_id, *args, **kwargs)
+
+    lookup_with_suite_ids.__sb3_uduc_on_demand__ = True  # type: ignore[attr-defined]
+    return lookup_with_suite_ids
+
+
+def install_gymnasium_hook() -> None:
+    """Make plain ``gymnasium.make`` / ``make_vec`` / ``spec`` accept every suite ID that :func:`make_env` accepts.
+
+    gymnasium has no hook for IDs made up on demand, so this wraps its registry lookups
+    (:data:`GYMNASIUM_LOOKUPS` in ``gymnasium.envs.registration``, and the ``spec`` re-exported by ``gymnasium``
+    and ``gymnasium.envs``): an unregistered ``UDUC/...`` ID is parsed and registered (:func:`ensure_registered`)
+    before gymnasium looks it up, so an invalid one raises :class:`EnvSpecError` (e.g. "must be > 0") instead
+    of ``NameNotFound`` with a suggestion of another physics value. Other IDs are passed through untouched.
+    Idempotent; a lookup gymnasium no longer has is left alone (``tests/test_envs.py`` checks that the pinned
+    gymnasium still has them).
+    """
+    import gymnasium.envs
+    import gymnasium.envs.registration as registration
+
+    for name in GYMNASIUM_LOOKUPS:
+        original = getattr(registration, name, None)
+        if original is None or getattr(original, "__sb3_uduc_on_demand__", False):
+            continue
+        wrapped = _on_demand(original)
+        for module in (registration, gymnasium.envs, gymnasium):
+            if getattr(module, name, None) is original:
+                setattr(module, name, wrapped)
 
 
 def make_env(env_id: str, *, randomize: Mapping[str, Any] | None = None, **kwargs: Any) -> gymnasium.Env:

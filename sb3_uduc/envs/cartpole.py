@@ -250,9 +250,9 @@ class CartpoleBalanceEnv(gym.Env[np.ndarray, np.ndarray]):
             raise ValueError(f"terminate_on_fall must be True or False, got {terminate_on_fall!r}")
         for name, value in (("pole_mass", pole_mass), ("pole_length", pole_length)):
             require_real(value, f"CartpoleBalance.{name}", spec.params[name].valid_text())
-        if id_params:
-            params = spec.merge_id_params({"pole_mass": pole_mass, "pole_length": pole_length}, id_params)
-            pole_mass, pole_length = params["pole_mass"], params["pole_length"]
+        # warns (once) for a keyword value outside the test range; an ID's own values warned at registration
+        params = spec.merge_id_params({"pole_mass": pole_mass, "pole_length": pole_length}, id_params)
+        pole_mass, pole_length = params["pole_mass"], params["pole_length"]
         validate_cartpole_params(pole_mass, pole_length)
         if not (math.isfinite(noise_std) and noise_std >= 0):
             raise ValueError(f"noise_std must be a finite number >= 0, got {noise_std!r}")

@@ -34,6 +34,7 @@ from __future__ import annotations
 
 import functools
 import os
+import warnings
 from collections.abc import Mapping
 from typing import Any
 
@@ -51,7 +52,7 @@ from gymnasium import spaces  # noqa: E402
 from lxml import etree  # noqa: E402
 from shimmy.dm_control_compatibility import DmControlCompatibilityV0  # noqa: E402
 
-from sb3_uduc.envs.specs.errors import EnvSpecError  # noqa: E402
+from sb3_uduc.envs.specs.errors import EnvSpecError, OutOfTestRangeWarning  # noqa: E402
 from sb3_uduc.envs.specs.task_spec import TaskSpec  # noqa: E402
 from sb3_uduc.envs.specs.tasks import get_task  # noqa: E402
 
@@ -273,7 +274,9 @@ class DMControlEnv(gymnasium.Env[np.ndarray, np.ndarray]):
         #: every parameter of the task (nominal where not perturbed), full name -> value
         self.params: dict[str, float] = {**spec.nominal_params, **perturbed}
         self.render_mode = render_mode
-        self.dm_env = make_dm_env(spec, perturbed, raise_start_height, environment_kwargs)
+        with warnings.catch_warnings():  # the values were validated (and warned about) above
+            warnings.simplefilter("ignore", OutOfTestRangeWarning)
+            self.dm_env = make_dm_env(spec, perturbed, raise_start_height, environment_kwargs)
         self._gym_env = DmControlCompatibilityV0(
             self.dm_env,
             render_mode=None,

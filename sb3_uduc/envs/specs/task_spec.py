@@ -210,7 +210,8 @@ class TaskSpec:
         """Validate an env's keyword parameters against the parameters its env ID fixes.
 
         A registered perturbed ID (``UDUC/WalkerStand-thigh0.4-v0``) passes its values to the env both as
-        keywords and as ``id_params``; ``gymnasium.make(id, thigh_length=0.3)`` overwrites the keyword but
+        keywords and as ``id_params`` (an out-of-test-range value of the ID warned when the ID was parsed, so it
+        does not warn again here); ``gymnasium.make(id, thigh_length=0.3)`` overwrites the keyword but
         not ``id_params``, so the contradiction is seen here and refused (the env would otherwise simulate
         0.3 under an ID that says 0.4). A keyword equal to the ID's value (at the ID's 5-digit precision,
         :func:`canonical_value`) is accepted and the ID's value is used. The same parameter given twice (full
@@ -231,7 +232,8 @@ class TaskSpec:
         out: dict[str, float] = {}
         for key, value in params.items():
             p = self.param(key)
-            fvalue = p.validate(value, self.name)
+            # a value the ID fixes was warned about when the ID was parsed (registration); warn only once
+            fvalue = p.validate(value, self.name, warn_out_of_range=p.name not in fixed)
             if p.name in fixed and canonical_value(fvalue) != fixed[p.name]:
                 rest = {k: v for k, v in fixed.items() if k != p.name}
                 with warnings.catch_warnings():  # the values were validated (and warned about) already
