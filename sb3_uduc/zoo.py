@@ -11,6 +11,10 @@ Usage (any rl_zoo3 ``train.py`` option works; ``--variant`` is added)::
 * ``--algo`` defaults to ``sac_with_model``, i.e. :class:`sb3_uduc.SACWithModel`; ``td3_with_model``,
   ``tqc_with_model`` and ``crossq_with_model`` (the last two with the ``[contrib]`` extra) are registered too,
   and rl_zoo3's own algorithms stay available;
+* ``--algo sac|td3|tqc|crossq`` (the model-free algorithms) on a suite ID or with ``--variant`` take the
+  entry of ``<algo>_with_model``'s config with its model options dropped, exactly as ``python -m sb3_uduc
+  train --algo <algo>`` does (:func:`model_free_zoo_entry`; TD3's ``exploration_noise`` becomes rl_zoo3's
+  ``noise_type: normal`` / ``noise_std``), so both command lines accept the same algorithms and variants;
 * ``--conf-file`` defaults to the learner's bundled ``zoo_configs/<algo>.yml`` (rl_zoo3 reads it as is);
 * ``--variant NAME`` picks the ``<env>@NAME`` entry of that file: rl_zoo3 looks entries up by the bare env
   ID, so the launcher writes that one entry under the env ID into a temporary YAML and passes it on (the
@@ -28,7 +32,8 @@ import argparse
 import os
 import sys
 import tempfile
-from collections.abc import Sequence
+from collections.abc import Mapping, Sequence
+from typing import Any
 
 import yaml
 
@@ -38,8 +43,10 @@ __all__ = [
     "ALGO_NAME",
     "DEFAULT_SEED",
     "MODEL_BASED_ALGOS",
+    "RL_ZOO3_KEYS",
     "build_rl_zoo3_argv",
     "main",
+    "model_free_zoo_entry",
     "register_with_rl_zoo3",
 ]
 
@@ -52,6 +59,23 @@ MODEL_BASED_ALGOS: tuple[str, ...] = (
     "td3_with_model",
     "tqc_with_model",
     "crossq_with_model",
+)
+
+#: Keys of an rl_zoo3 entry that rl_zoo3 reads itself instead of passing them to the algorithm's constructor
+#: (``ExperimentManager._preprocess_hyperparams`` and ``_preprocess_normalization`` of rl_zoo3 2.x).
+RL_ZOO3_KEYS: tuple[str, ...] = (
+    "n_timesteps",
+    "policy",
+    "n_envs",
+    "env_kwargs",
+    "monitor_kwargs",
+    "normalize",
+    "frame_stack",
+    "env_wrapper",
+    "vec_env_wrapper",
+    "callback",
+    "noise_type",
+    "noise_std",
 )
 
 #: Seed used when ``--seed`` is not given (rl_zoo3's own default, -1, draws a random one).
@@ -81,6 +105,28 @@ def register_with_rl_zoo3() -> None:
             ALGOS[learner.zoo_name] = learner.model_based_class()
 
 
+def model_free_zoo_entry(algo: str, entry: Mapping[str, Any]) -> dict[str, Any]:
+    """A model-based learner's zoo entry, as rl_zoo3 reads it, for its model-free algorithm.
+
+    The model options are dropped by the filter of ``train --algo <algo>``
+    (:meth:`~sb3_uduc.learners.Learner.model_free_options`), rl_zoo3's own keys (:data:`RL_ZOO3_KEYS`) are
+    kept, and TD3's ``exploration_noise`` becomes rl_zoo3's ``noise_type: normal`` / ``noise_std`` (the
+    ``NormalActionNoise`` that ``train --algo td3`` builds) unless the entry sets ``noise_type`` itself.
+
+    :param algo: a model-free learner: ``"sac"``, ``"td3"``, ``"tqc"`` or ``"crossq"``
+    :param entry: the raw entry (:func:`sb3_uduc.config.raw_zoo_entry`)
+    :return: the entry rl_zoo3's ``algo`` accepts
+    :raises ValueError: for another ``algo`` (the message lists the valid ones)
+    """
+    from sb3_uduc.learners import get_learner
+
+    out = get_learner(algo).model_free_options(entry, keep=RL_ZOO3_KEYS)
+    noise = out.pop("exploration_noise", None)
+    if noise and "noise_type" not in out:
+        out.update(noise_type="normal", noise_std=float(noise))
+    return out
+
+
 def _parser() -> argparse.ArgumentParser:
     p = argparse.ArgumentParser(
         prog="python -m sb3_uduc.zoo",
@@ -96,7 +142,8 @@ def _parser() -> argparse.ArgumentParser:
         "--algo",
         default=ALGO_NAME,
         help="algorithm from rl_zoo3's table (default: %(default)s = sb3_uduc.SACWithModel; also "
-        "td3_with_model, tqc_with_model, crossq_with_model)",
+        "td3_with_model, tqc_with_model, crossq_with_model; sac, td3, tqc, crossq take the model-based "
+        "learner's entries with the model options dropped, as in `python -m sb3_uduc train`)",
     )
     p.add_argument(
         "--env",
@@ -116,7 +163,8 @@ def _parser() -> argparse.ArgumentParser:
         "--conf-file",
         metavar="YAML",
         help="hyperparameter YAML in rl_zoo3's format (not given: sb3_uduc/zoo_configs/<algo>.yml for the "
-        "model-based learners, e.g. sac_with_model.yml, rl_zoo3's own files for its algorithms)",
+        "model-based learners, e.g. sac_with_model.yml, and <algo>_with_model.yml for sac, td3, tqc, crossq "
+        "on a suite ID or with --variant; rl_zoo3's own files otherwise)",
     )
     p.add_argument(
         "--seed",
@@ -151,22 +199,38 @@ def build_rl_zoo3_argv(argv: Sequence[str]) -> tuple[list[str], str | None]:
     import sb3_uduc  # noqa: F401  (registers the UDUC/... IDs)
     from sb3_uduc.config import DEFAULT_ALGO, config_key, default_conf, raw_zoo_entry
     from sb3_uduc.envs import ensure_registered, is_uduc_id
+    from sb3_uduc.learners import LEARNERS
 
     opts, rest = _parser().parse_known_args(list(argv))
     env_id: str | None = opts.env
     conf: str | None = opts.conf_file
     if opts.variant is not None and env_id is None:
         raise LauncherError("--variant needs --env")
-    if env_id is not None and is_uduc_id(env_id):
+    model_free = opts.algo in LEARNERS  # rl_zoo3's sac, td3, tqc, crossq: our entries, model options dropped
+    if opts.variant is not None and conf is None and not (model_free or opts.algo in MODEL_BASED_ALGOS):
+        valid = ", ".join([*MODEL_BASED_ALGOS, *LEARNERS])
+        raise LauncherError(
+            f"--variant picks an entry of the bundled model-based configs, which have none for --algo "
+            f"{opts.algo!r}; valid --algo choices with --variant: {valid} (or give --conf-file)"
+        )
+    is_suite = env_id is not None and is_uduc_id(env_id)
+    if env_id is not None and is_suite:
         env_id = ensure_registered(env_id)
     tmp_path = None
-    algo = opts.algo if opts.algo in MODEL_BASED_ALGOS else DEFAULT_ALGO
-    if env_id is not None and (opts.variant is not None or config_key(env_id) != env_id):
+    if opts.algo in MODEL_BASED_ALGOS:
+        algo = opts.algo
+    else:
+        algo = LEARNERS[opts.algo].zoo_name if model_free else DEFAULT_ALGO
+    if env_id is not None and (
+        opts.variant is not None or config_key(env_id) != env_id or (model_free and is_suite)
+    ):
         # rl_zoo3 looks the bare env ID up: write the chosen entry (variant / nominal task) under it.
         try:
             entry = raw_zoo_entry(env_id, conf=conf, variant=opts.variant, algo=algo)
         except (KeyError, ValueError, FileNotFoundError) as exc:
             raise LauncherError(str(exc)) from None
+        if model_free:
+            entry = model_free_zoo_entry(opts.algo, entry)
         with tempfile.NamedTemporaryFile("w", suffix=".yml", delete=False) as fh:
             yaml.safe_dump({env_id: entry}, fh, sort_keys=False)
             tmp_path = fh.name

@@ -2,10 +2,12 @@
 
 from __future__ import annotations
 
+import inspect
 import re
 from pathlib import Path
 
 import pytest
+import yaml
 
 from sb3_uduc import zoo
 from sb3_uduc.config import DEFAULT_CONF
@@ -88,8 +90,6 @@ def test_launcher_passes_progress_tensorboard_and_other_options_through(tmp_path
 
 
 def test_launcher_variant_writes_one_entry_under_the_env_id():
-    import yaml
-
     args, tmp = zoo.build_rl_zoo3_argv(["--env", "UDUC/WalkerStand-thigh0.4-v0", "--variant", "cpu"])
     try:
         assert tmp is not None and args[args.index("--conf-file") + 1] == tmp
@@ -104,3 +104,70 @@ def test_launcher_errors(capsys):
         zoo.build_rl_zoo3_argv(["--variant", "cpu"])
     with pytest.raises(zoo.LauncherError, match="valid variants"):
         zoo.build_rl_zoo3_argv(["--env", "UDUC/WalkerStand-v0", "--variant", "gpu"])
+
+
+def _available_learners() -> list[str]:
+    from sb3_uduc.learners import LEARNERS
+
+    return [name for name, learner in LEARNERS.items() if learner.available()]
+
+
+@pytest.mark.parametrize("algo", _available_learners())
+@pytest.mark.parametrize("env_id", ["UDUC/CartpoleBalance-v0", "UDUC/WalkerStand-thigh0.4-v0"])
+def test_launcher_model_free_algo_with_a_variant_gets_trains_entry(algo, env_id):
+    """``--algo sac --variant cpu`` crashed in SAC (``ent_coef_lr``): the entry must be the one train uses."""
+    from sb3_uduc.config import raw_zoo_entry
+    from sb3_uduc.learners import get_learner
+    from sb3_uduc.train.settings import resolve_hyperparams
+
+    args, tmp = zoo.build_rl_zoo3_argv(["--algo", algo, "--env", env_id, "--variant", "cpu"])
+    try:
+        assert tmp is not None and args[args.index("--conf-file") + 1] == tmp
+        assert args[:2] == ["--algo", algo]
+        (entry,) = yaml.safe_load(Path(tmp).read_text()).values()
+    finally:
+        if tmp is not None:
+            Path(tmp).unlink()
+    learner = get_learner(algo)
+    assert set(entry) <= {*inspect.signature(learner.model_free_class()).parameters, *zoo.RL_ZOO3_KEYS}
+    assert "ent_coef_lr" not in entry and "model_loss" not in entry
+    train_kwargs, n_timesteps = resolve_hyperparams(env_id, None, "cpu", algo)
+    raw = raw_zoo_entry(env_id, variant="cpu", algo=learner.zoo_name)  # the learner's own file
+    rl_zoo3_only = {"n_timesteps", "noise_type", "noise_std"}
+    assert set(entry) - rl_zoo3_only == set(train_kwargs) - {"exploration_noise"}
+    assert entry["n_timesteps"] == raw["n_timesteps"] and int(entry["n_timesteps"]) == n_timesteps
+    if "exploration_noise" in raw:  # TD3: rl_zoo3's spelling of train's NormalActionNoise
+        assert (entry["noise_type"], entry["noise_std"]) == ("normal", raw["exploration_noise"])
+    else:
+        assert "noise_type" not in entry
+
+
+def test_launcher_model_free_algo_on_a_suite_id_uses_the_bundled_entry_without_a_variant():
+    args, tmp = zoo.build_rl_zoo3_argv(["--algo", "sac", "--env", "UDUC/WalkerStand-v0"])
+    try:
+        assert tmp is not None
+        (entry,) = yaml.safe_load(Path(tmp).read_text()).values()
+        # the paper entry, agent settings only
+        assert entry["gradient_steps"] == 20 and "model_loss" not in entry
+    finally:
+        if tmp is not None:
+            Path(tmp).unlink()
+    args, tmp = zoo.build_rl_zoo3_argv(["--algo", "sac", "--env", "Pendulum-v1"])
+    assert tmp is None and "--conf-file" not in args  # other IDs: rl_zoo3's own tuned files
+
+
+def test_model_free_zoo_entry_keeps_rl_zoo3_keys_and_an_explicit_noise():
+    entry = {"n_timesteps": 10, "normalize": True, "model_loss": "uduc", "exploration_noise": 0.2}
+    assert zoo.model_free_zoo_entry("td3", entry) == {
+        "n_timesteps": 10, "normalize": True, "noise_type": "normal", "noise_std": 0.2,
+    }  # fmt: skip
+    entry = {"noise_type": "ornstein-uhlenbeck", "noise_std": 0.3, "exploration_noise": 0.2}
+    assert zoo.model_free_zoo_entry("td3", entry) == {"noise_type": "ornstein-uhlenbeck", "noise_std": 0.3}
+    with pytest.raises(ValueError, match="valid learners: sac, td3"):
+        zoo.model_free_zoo_entry("ppo", entry)
+
+
+def test_launcher_variant_with_an_algo_without_bundled_entries_is_one_error():
+    match = r"--algo 'ppo'.*valid --algo choices with --variant: sac_with_model"
+    with pytest.raises(zoo.LauncherError, match=match):
+        zoo.build_rl_zoo3_argv(["--algo", "ppo", "--env", "UDUC/CartpoleBalance-v0", "--variant", "cpu"])

@@ -186,3 +186,16 @@ def test_rl_zoo3_launcher_runs_a_few_hundred_steps(tmp_path):
     model = SACWithModel.load(zips[0])
     assert model.num_timesteps == 300 and model._n_model_updates == 3 and model.rollouts_per_step == 5
     assert model.policy_kwargs["net_arch"] == [64, 64]  # from the @cpu entry
+
+
+@pytest.mark.skipif(importlib.util.find_spec("rl_zoo3") is None, reason="rl_zoo3 not installed ([zoo] extra)")
+@pytest.mark.parametrize("algo", ["sac", "td3"])
+def test_rl_zoo3_launcher_runs_a_model_free_algo_with_a_variant(algo, tmp_path):
+    from sb3_uduc.zoo import main as zoo_main
+
+    argv = ["--algo", algo, "--env", "UDUC/CartpoleBalance-v0", "--variant", "cpu", "-n", "200"]
+    argv += ["-f", str(tmp_path), "--eval-freq", "-1", "--verbose", "0", "-params", "learning_starts:100"]
+    # was: TypeError: SAC.__init__() got an unexpected keyword argument 'ent_coef_lr'
+    assert zoo_main(argv) == 0
+    zips = list((tmp_path / algo).rglob("*.zip"))
+    assert len(zips) == 1

@@ -16,7 +16,7 @@ from __future__ import annotations
 import importlib
 import importlib.util
 import inspect
-from collections.abc import Mapping
+from collections.abc import Iterable, Mapping
 from dataclasses import dataclass
 from typing import Any
 
@@ -104,6 +104,17 @@ class Learner:
         names = [p for p in inspect.signature(self.model_free_class().__init__).parameters if p not in skip]
         return [*names, *self.model_free_extras]
 
+    def model_free_options(self, options: Mapping[str, Any], keep: Iterable[str] = ()) -> dict[str, Any]:
+        """The options of a model-based learner's entry that its model-free algorithm takes (model options
+        dropped): the one filter of ``train --algo <name>``, :func:`make_model_free` and the rl_zoo3 launcher.
+
+        :param options: option name -> value (a zoo entry, keyword arguments)
+        :param keep: other names to keep (``policy``, ``n_timesteps``, rl_zoo3's own entry keys)
+        :return: the kept options, in their order (:meth:`model_free_kwarg_names` and ``keep``)
+        """
+        names = {*self.model_free_kwarg_names(), *keep}
+        return {k: v for k, v in options.items() if k in names}
+
 
 #: The learners, by name.
 LEARNERS: dict[str, Learner] = {
@@ -180,7 +191,7 @@ def learner_of_policy_module(module: str | None) -> Learner | None:
 def make_model_free(name: str, policy: Any, env: Any, **kwargs: Any) -> Any:
     """Build the model-free algorithm of a learner from a model-based learner's settings.
 
-    Model options are dropped (only :meth:`Learner.model_free_kwarg_names` are kept); TD3's
+    Model options are dropped (:meth:`Learner.model_free_options`); TD3's
     ``exploration_noise`` becomes SB3's ``action_noise`` (``NormalActionNoise`` of that standard deviation in the
     scaled action space) unless ``action_noise`` is given.
 
@@ -191,8 +202,7 @@ def make_model_free(name: str, policy: Any, env: Any, **kwargs: Any) -> Any:
     :return: the algorithm
     """
     learner = get_learner(name)
-    keep = set(learner.model_free_kwarg_names())
-    kwargs = {k: v for k, v in kwargs.items() if k in keep}
+    kwargs = learner.model_free_options(kwargs)
     noise = kwargs.pop("exploration_noise", None)
     if noise and kwargs.get("action_noise") is None:
         kwargs["action_noise"] = normal_action_noise(float(noise), env.action_space)

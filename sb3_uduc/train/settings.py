@@ -71,7 +71,7 @@ def resolve_hyperparams(
     n_timesteps = cfg.pop("n_timesteps", None)
     kwargs: dict[str, Any] = {"policy": cfg.pop("policy", "MlpPolicy"), **cfg}
     if not model_based:  # the same entry's agent settings; its model options are dropped
-        kwargs = {k: v for k, v in kwargs.items() if k in free_names}
+        kwargs = learner.model_free_options(kwargs, keep=("policy",))
     return kwargs, None if n_timesteps is None else int(n_timesteps)
 
 
