@@ -2,6 +2,7 @@
 
 from __future__ import annotations
 
+import importlib.util
 import json
 import subprocess
 import sys
@@ -45,9 +46,39 @@ def test_dispatcher_reaches_eval_help():
     ],
 )
 def test_bad_input_is_one_clear_error(argv, message, capsys, tmp_path):
-    assert main([*TINY, "--out", str(tmp_path), *argv]) == 2
+    folder = tmp_path / "out"
+    assert main([*TINY, "--out", str(folder), *argv]) == 2
     out = " ".join(capsys.readouterr().out.split())
     assert "error:" in out and message in out
+    assert not folder.exists()  # no results folder for a command that did not run
+
+
+@pytest.mark.skipif(importlib.util.find_spec("ray") is not None, reason="Ray is installed")
+def test_ray_backend_without_ray_keeps_the_extra_in_its_message_and_creates_no_folder(capsys, tmp_path):
+    folder = tmp_path / "X"
+    assert main([*TINY, "--backend", "ray", "--out", str(folder)]) == 2
+    out = " ".join(capsys.readouterr().out.split())
+    assert "pip install -e '.[ray]' (or pip install 'ray[default]')" in out  # rich read [ray] as markup
+    assert not folder.exists()
+
+
+def test_error_text_in_square_brackets_is_printed_as_is(capsys, tmp_path):
+    model = str(tmp_path / "m[red][ray].zip")
+    assert main([*TINY, "--model", model, "--env", "UDUC/CartpoleBalance-v0"]) == 2
+    out = "".join(capsys.readouterr().out.split())  # undo rich's wrapping of the long path
+    assert "m[red][ray].zip" in out and "nosuchfile" in out
+
+
+def test_a_model_of_another_env_is_refused_before_the_folder_exists(capsys, tmp_path):
+    from stable_baselines3 import SAC
+
+    path = tmp_path / "pendulum.zip"
+    SAC("MlpPolicy", "Pendulum-v1", policy_kwargs={"net_arch": [8]}, seed=0).save(path)
+    folder = tmp_path / "out"
+    argv = [*TINY, "--model", str(path), "--env", "UDUC/WalkerStand-v0", "--out", str(folder)]
+    assert main(argv) == 2
+    assert "error:" in capsys.readouterr().out
+    assert not folder.exists()
 
 
 def test_list_shows_tasks_params_algorithms(capsys):

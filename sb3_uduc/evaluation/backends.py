@@ -8,16 +8,29 @@ is done) and :meth:`Backend.shutdown`.
 from __future__ import annotations
 
 import concurrent.futures as cf
+import importlib.util
 import multiprocessing as mp
 from collections.abc import Mapping
 from typing import Any
 
 from sb3_uduc.evaluation.cells import init_worker, run_cell
 
-__all__ = ["BACKENDS", "Backend", "LocalBackend", "RayBackend", "SerialBackend", "make_backend"]
+__all__ = [
+    "BACKENDS",
+    "RAY_MISSING",
+    "Backend",
+    "LocalBackend",
+    "RayBackend",
+    "SerialBackend",
+    "check_backend",
+    "make_backend",
+]
 
 #: Backend names accepted by :func:`make_backend` and ``--backend``.
 BACKENDS = ("local", "ray", "serial")
+
+#: The error of ``--backend ray`` without Ray.
+RAY_MISSING = "--backend ray needs Ray: in the clone, pip install -e '.[ray]' (or pip install 'ray[default]')"
 
 
 class Backend:
@@ -166,9 +179,7 @@ class RayBackend(Backend):
         try:
             import ray
         except ImportError as exc:
-            raise ImportError(
-                "--backend ray needs Ray: in the clone, pip install -e '.[ray]' (or pip install 'ray[default]')"
-            ) from exc
+            raise ImportError(RAY_MISSING) from exc
         self._ray = ray
         self._owns = not ray.is_initialized()
         if self._owns:
@@ -213,6 +224,19 @@ class RayBackend(Backend):
         self._refs.clear()
         if self._owns:
             self._ray.shutdown()
+
+
+def check_backend(name: str) -> None:
+    """Check that a backend exists and its packages are installed, without starting it (no Ray instance).
+
+    :param name: one of :data:`BACKENDS`
+    :raises ValueError: for an unknown name
+    :raises ImportError: for ``"ray"`` without Ray (:data:`RAY_MISSING`)
+    """
+    if name not in BACKENDS:
+        raise ValueError(f"unknown backend {name!r}; valid backends: {', '.join(BACKENDS)}")
+    if name == "ray" and importlib.util.find_spec("ray") is None:
+        raise ImportError(RAY_MISSING)
 
 
 def make_backend(name: str, workers: int = 2, ray_address: str | None = None) -> Backend:

@@ -265,6 +265,8 @@ def _default_out(cfg: Any, fingerprint: dict[str, Any]) -> Path:
 
 def _report_only(args: argparse.Namespace, console: Any) -> int:
     """``--report-only``: recompute and print the tables of ``--out`` from its ``cells.jsonl``."""
+    from rich.markup import escape
+
     from sb3_uduc.evaluation.report import report_folder
     from sb3_uduc.evaluation.report_tables import print_report
 
@@ -278,10 +280,12 @@ def _report_only(args: argparse.Namespace, console: Any) -> int:
             alt_quantile="auto" if args.alt_quantile is None else args.alt_quantile,
         )
     except (ValueError, FileNotFoundError) as exc:
-        console.print(f"[red]error:[/red] {exc}")
+        console.print(f"[red]error:[/red] {escape(str(exc))}")
         return 2
     print_report(report, console)
-    console.print(f"recomputed from {Path(args.out) / 'cells.jsonl'}: " + ", ".join(f.name for f in files))
+    console.print(
+        f"recomputed from {escape(str(Path(args.out) / 'cells.jsonl'))}: " + ", ".join(f.name for f in files)
+    )
     return 0
 
 
@@ -292,6 +296,7 @@ def main(argv: Sequence[str] | None = None) -> int:
     :return: 0 when every cell finished, 1 when some failed or the sweep stopped early, 2 for bad input
     """
     from rich.console import Console
+    from rich.markup import escape
 
     args = build_parser().parse_args(list(sys.argv[1:] if argv is None else argv))
     tune_malloc_from_env()
@@ -304,6 +309,7 @@ def main(argv: Sequence[str] | None = None) -> int:
     if args.quick:
         args.config = "tiny"
     from sb3_uduc.evaluation.algorithms import UnknownAlgorithmError
+    from sb3_uduc.evaluation.backends import check_backend
     from sb3_uduc.evaluation.plan import (
         effective_hyperparams,
         hyperparams_rich_table,
@@ -329,7 +335,7 @@ def main(argv: Sequence[str] | None = None) -> int:
                     "../sweep.json of a sweep)"
                 )
             env_id = found[0]
-            console.print(f"--env {env_id} (from {found[1]})")
+            console.print(escape(f"--env {env_id} (from {found[1]})"))
         if args.env is not None and args.model is None:
             raise ValueError("--env is for --model; to train on a task use --task")
         dr_ranges = None
@@ -368,15 +374,16 @@ def main(argv: Sequence[str] | None = None) -> int:
         out = Path(args.out) if args.out else _default_out(cfg, sweep_fingerprint(plan))
         if args.workers < 1:
             raise ValueError(f"--workers must be >= 1, got {args.workers}")
-    except (ValueError, UnknownAlgorithmError, UnknownPresetError, FileNotFoundError) as exc:
-        console.print(f"[red]error:[/red] {exc}")
+        check_backend(args.backend)  # Ray missing: one error, before the results folder exists
+    except (ValueError, UnknownAlgorithmError, UnknownPresetError, FileNotFoundError, ImportError) as exc:
+        console.print(f"[red]error:[/red] {escape(str(exc))}")
         return 2
 
     what = "your model" if cfg.model_path else f"algos {' '.join(cfg.algos)}, seeds {list(cfg.seeds)}"
     console.print(
         f"[bold]eval sweep[/bold] {cfg.task}: {what}; {cfg.grid_points} values x "
         f"{len(cfg.params) or 'all'} parameter(s), {cfg.episodes} episodes; backend {args.backend} "
-        f"({args.workers} workers); results in {out}"
+        f"({args.workers} workers); results in {escape(str(out))}"
     )
     if plan.train:
         console.print(hyperparams_rich_table(effective_hyperparams(plan), plan.labels, list(cfg.hyperparams)))
@@ -401,7 +408,7 @@ def main(argv: Sequence[str] | None = None) -> int:
             console=console,
         )
     except (SweepMismatchError, SweepLockedError, ModelEnvMismatchError, ImportError) as exc:
-        console.print(f"[red]error:[/red] {exc}")
+        console.print(f"[red]error:[/red] {escape(str(exc))}")
         return 2
     from sb3_uduc.evaluation.report_tables import print_report
 
@@ -417,8 +424,8 @@ def main(argv: Sequence[str] | None = None) -> int:
             f"[red]{len(result.failed)} cell(s) failed; rerun the same command to retry them:[/red]"
         )
         for key, msg in result.failed[:10]:
-            console.print(f"  {key}: {msg}")
+            console.print(escape(f"  {key}: {msg}"))
     if not result.complete:
-        console.print(f"[yellow]sweep incomplete: rerun with --out {out} to resume[/yellow]")
+        console.print(f"[yellow]sweep incomplete: rerun with --out {escape(str(out))} to resume[/yellow]")
         return 1
     return 0

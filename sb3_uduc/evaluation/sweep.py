@@ -41,7 +41,7 @@ from pathlib import Path
 from typing import Any
 
 from sb3_uduc.evaluation.atomic_files import atomic_write_bytes
-from sb3_uduc.evaluation.backends import make_backend
+from sb3_uduc.evaluation.backends import check_backend, make_backend
 from sb3_uduc.evaluation.cell_store import CellStore
 from sb3_uduc.evaluation.plan import USER_MODEL, SweepPlan, make_plan, sweep_fingerprint
 from sb3_uduc.evaluation.report import Report, compute_report, write_report
@@ -155,16 +155,20 @@ def run_sweep(
         effective hyperparameters of every algorithm
     :raises sb3_uduc.evaluation.saved_models.ModelEnvMismatchError: a user model (``model_path``) whose spaces
         are not the environment's
+    :raises ImportError: ``backend="ray"`` without Ray (:func:`~sb3_uduc.evaluation.backends.check_backend`)
+
+    Every input error is raised before ``out`` is created.
     """
     from rich.console import Console
 
     start = time.perf_counter()
     console = console or Console()
     out = Path(out).resolve()
-    out.mkdir(parents=True, exist_ok=True)
+    check_backend(backend)  # every input error before the results folder exists
     plan = make_plan(config)
     if config.model_path:  # once, up front (not once per evaluation cell)
         check_model_env(config.model_path, plan.nominal_env_id)
+    out.mkdir(parents=True, exist_ok=True)
     with folder_lock(out):
         for stale in out.glob("models/.*.tmp"):  # a model write cut by a kill
             stale.unlink()
@@ -182,12 +186,15 @@ def _run_locked(
     console: Any,
     start: float,
 ) -> SweepResult:
+    from rich.markup import escape
     from rich.progress import BarColumn, MofNCompleteColumn, Progress, TextColumn, TimeElapsedColumn
 
     config = plan.config
     store = CellStore(out / "cells.jsonl")
     if store.repaired:
-        console.print(f"[yellow]{out / 'cells.jsonl'}: dropped a torn last line (interrupted write)[/yellow]")
+        console.print(
+            f"[yellow]{escape(str(out / 'cells.jsonl'))}: dropped a torn last line (interrupted write)[/yellow]"
+        )
     check_folder(out, plan, store)
 
     todo_train = [k for k in plan.train if k not in store]
@@ -269,7 +276,9 @@ def _run_locked(
                     for key, row, error in engine.wait():
                         if error is not None or row is None:
                             failed.append((key, f"{type(error).__name__}: {error}"))
-                            console.print(f"[red]cell {key} failed: {type(error).__name__}: {error}[/red]")
+                            console.print(
+                                f"[red]{escape(f'cell {key} failed: {type(error).__name__}: {error}')}[/red]"
+                            )
                             continue
                         if row["kind"] == "train":
                             data = row.pop("model_bytes", None)
@@ -299,7 +308,7 @@ def _run_locked(
                     fill()
         except KeyboardInterrupt:
             interrupted = True
-            console.print(f"[yellow]interrupted: rerun with --out {out} to resume[/yellow]")
+            console.print(f"[yellow]interrupted: rerun with --out {escape(str(out))} to resume[/yellow]")
         finally:
             engine.shutdown(cancel=interrupted)
         for key in blocked:

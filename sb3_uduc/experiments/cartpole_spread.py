@@ -114,6 +114,7 @@ def main(argv: Sequence[str] | None = None) -> int:
     :return: exit code
     """
     from rich.console import Console
+    from rich.markup import escape
     from rich.progress import Progress
     from rich.table import Table
 
@@ -181,7 +182,7 @@ def main(argv: Sequence[str] | None = None) -> int:
             f"{r['log_mass_std']:.2f}", f"{r['log_length_std']:.2f}",
         )  # fmt: skip
     console.print(table)
-    console.print(f"{time.perf_counter() - start:.0f} s; wrote {args.out / 'spread_study.csv'}")
+    console.print(f"{time.perf_counter() - start:.0f} s; wrote {escape(str(args.out / 'spread_study.csv'))}")
     return 0
 
 

@@ -33,6 +33,7 @@ def run(args: argparse.Namespace) -> dict[str, Any]:
     """
     import torch
     from rich.console import Console
+    from rich.markup import escape
     from rich.table import Table
     from stable_baselines3.common.evaluation import evaluate_policy
     from stable_baselines3.common.logger import configure
@@ -58,9 +59,9 @@ def run(args: argparse.Namespace) -> dict[str, Any]:
     model.set_logger(configure(str(run_dir), formats))
     dr_ranges = getattr(args, "dr_ranges", None)
     console.print(
-        f"[bold]{args.algo}[/bold] on [cyan]{args.env}[/cyan] for {n_timesteps} steps "
-        f"(variant {args.variant or 'paper'}, seed {args.seed}) -> {run_dir}"
-        + (f"\n  domain randomization: {describe_dr_ranges(dr_ranges)}" if dr_ranges else "")
+        f"[bold]{args.algo}[/bold] on [cyan]{escape(args.env)}[/cyan] for {n_timesteps} steps "
+        + escape(f"(variant {args.variant or 'paper'}, seed {args.seed}) -> {run_dir}")
+        + (escape(f"\n  domain randomization: {describe_dr_ranges(dr_ranges)}") if dr_ranges else "")
         + (f"  [yellow]resumed at step {done}[/yellow]" if done else "")
         + ("" if has_tb else "  [dim](tensorboard not installed: csv logs only)[/dim]")
     )
@@ -109,7 +110,7 @@ def run(args: argparse.Namespace) -> dict[str, Any]:
         )
     (run_dir / "results.json").write_text(json.dumps(results, indent=2))
 
-    table = Table(title=f"{args.algo} on {args.env}")
+    table = Table(title=escape(f"{args.algo} on {args.env}"))
     table.add_column("quantity")
     table.add_column("value", justify="right")
     table.add_row("env steps", str(n_timesteps))
@@ -121,7 +122,7 @@ def run(args: argparse.Namespace) -> dict[str, Any]:
             f"eval return ({args.eval_episodes} ep.)",
             f"{results['eval_mean_return']:.1f} ± {results['eval_std_return']:.1f}",
         )
-    table.add_row("output", str(run_dir))
+    table.add_row("output", escape(str(run_dir)))
     console.print(table)
     return results
 

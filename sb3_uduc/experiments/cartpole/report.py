@@ -210,6 +210,7 @@ def print_summary(console: Any, summary: dict[str, Any], out: Path) -> None:
     :param summary: the study summary (:func:`write_outputs` plus ``wall_seconds``)
     :param out: the output folder (named in the last line)
     """
+    from rich.markup import escape
     from rich.table import Table
 
     table = Table(title="Cart-pole study: Robust-AUC (mean curve) and learned parameters")
@@ -225,4 +226,4 @@ def print_summary(console: Any, summary: dict[str, Any], out: Path) -> None:
             f"{lp['length_min']:.3g}-{lp['length_max']:.3g}",
         )
     console.print(table)
-    console.print(f"wall time {summary['wall_seconds']:.0f} s; results in {out}")
+    console.print(f"wall time {summary['wall_seconds']:.0f} s; results in {escape(str(out))}")

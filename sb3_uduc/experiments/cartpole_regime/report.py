@@ -334,5 +334,5 @@ def write_report(out: Path, console: Any = None) -> dict[str, list[dict[str, Any
     text = markdown(tables)
     (out / "regime.md").write_text(text)
     _plots(cfg, tables, out)
-    (console or Console()).print(text)
+    (console or Console()).print(text, markup=False)  # markdown, not rich markup
     return tables

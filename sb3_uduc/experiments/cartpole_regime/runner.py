@@ -44,6 +44,7 @@ def run_regime_study(cfg: RegimeStudyConfig, out: Path, console: Any = None) -> 
     :raises ValueError: when ``out`` holds a study with other settings
     """
     from rich.console import Console
+    from rich.markup import escape
     from rich.progress import BarColumn, MofNCompleteColumn, Progress, TextColumn, TimeElapsedColumn
 
     from sb3_uduc.experiments.cartpole_regime.report import write_report
@@ -111,6 +112,8 @@ def run_regime_study(cfg: RegimeStudyConfig, out: Path, console: Any = None) -> 
                 for fut in done:
                     pending.pop(fut)
                     record(fut.result())
-    console.print(f"cells done in {time.perf_counter() - start:.0f} s; {len(rows)} rows in {cells_path}")
+    console.print(
+        f"cells done in {time.perf_counter() - start:.0f} s; {len(rows)} rows in {escape(str(cells_path))}"
+    )
     write_report(out, console)
     return rows
