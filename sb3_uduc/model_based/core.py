@@ -142,6 +142,10 @@ class ModelBasedMixin(ModelRollouts, ModelPersistence, RealTransitionCheck, _Bas
 
         if isinstance(env, str):
             env = make_env(env)
+        if "device" in params:  # SB3 falls back from "cuda" to the CPU silently: warn
+            from sb3_uduc.devices import resolve_device
+
+            params["device"] = resolve_device(params["device"], f"{name}(device=...)")
         super().__init__(policy, env, _init_setup_model=False, **params)  # type: ignore[call-arg]
 
         self.env_id = env_id

@@ -151,7 +151,12 @@ def build_parser() -> argparse.ArgumentParser:
         help="override the entry's hyperparameters (YAML values), e.g. learning_starts=500 model_lr=1e-3",
     )
     p.add_argument("--log-folder", default="logs", help="output root")
-    p.add_argument("--device", default="cpu", help="torch device")
+    p.add_argument(
+        "--device",
+        default="cpu",
+        help="torch device: cpu, cuda, cuda:N or auto (cuda where available); cuda on a machine without CUDA "
+        "warns and runs on the CPU; config.yml records the device used",
+    )
     p.add_argument("--eval-episodes", type=int, default=5, help="episodes of the final evaluation (0: none)")
     p.add_argument("--log-interval", type=int, default=1, help="write a log row every N episodes")
     p.add_argument("--threads", type=int, default=1, help="torch threads")

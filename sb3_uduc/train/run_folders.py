@@ -6,6 +6,7 @@ from __future__ import annotations
 import argparse
 import json
 import re
+import shutil
 from collections.abc import Mapping
 from pathlib import Path
 from typing import Any
@@ -36,6 +37,7 @@ def setup_run(args: argparse.Namespace) -> tuple[Any, int, Path]:
     """
     from stable_baselines3.common.monitor import Monitor
 
+    from sb3_uduc.devices import resolve_device
     from sb3_uduc.hyperparams.schema import validate_hyperparams
     from sb3_uduc.learners import make_model_free
 
@@ -53,6 +55,7 @@ def setup_run(args: argparse.Namespace) -> tuple[Any, int, Path]:
         raise ValueError(f"no n_timesteps for {args.env!r} in the zoo entry: pass -n/--n-timesteps")
     args.dr_ranges = randomize_ranges(args.env, args.randomize)
     dr = {"randomize": args.dr_ranges} if args.dr_ranges else {}
+    device = str(resolve_device(args.device, "--device"))  # warns when "cuda" falls back to the CPU
     name = f"{_slug(args.env)}{'-dr' if dr else ''}_{args.seed}"
     run_dir = new_run_dir(Path(args.log_folder) / args.algo, name)
     (run_dir / "config.yml").write_text(
@@ -63,20 +66,25 @@ def setup_run(args: argparse.Namespace) -> tuple[Any, int, Path]:
                 "n_timesteps": n_timesteps,
                 "seed": args.seed,
                 "variant": args.variant,
+                "device": device,
                 **dr,
                 **_plain(kwargs),
             },
             sort_keys=False,
         )
     )
-    env = Monitor(build_train_env(args.env, args.dr_ranges), str(run_dir / "monitor.csv"))
-    policy = kwargs.pop("policy")
-    learner, model_based = learner_of_algo(args.algo)
-    common = {"seed": args.seed, "device": args.device, "verbose": args.verbose}
-    if model_based:
-        model: Any = learner.model_based_class()(policy, env, zoo_variant=None, **common, **kwargs)
-    else:
-        model = make_model_free(learner.name, policy, env, **common, **kwargs)
+    try:
+        env = Monitor(build_train_env(args.env, args.dr_ranges), str(run_dir / "monitor.csv"))
+        policy = kwargs.pop("policy")
+        learner, model_based = learner_of_algo(args.algo)
+        common = {"seed": args.seed, "device": device, "verbose": args.verbose}
+        if model_based:
+            model: Any = learner.model_based_class()(policy, env, zoo_variant=None, **common, **kwargs)
+        else:
+            model = make_model_free(learner.name, policy, env, **common, **kwargs)
+    except BaseException:  # a configuration error leaves no run folder behind (it was created just above)
+        shutil.rmtree(run_dir, ignore_errors=True)
+        raise
     return model, n_timesteps, run_dir
 
 
@@ -144,6 +152,8 @@ def resume_run(args: argparse.Namespace) -> tuple[Any, int, Path]:
     """
     from stable_baselines3.common.monitor import Monitor
 
+    from sb3_uduc.devices import resolve_device
+
     run_dir = Path(args.resume)
     config_path = run_dir / "config.yml"
     if not config_path.is_file():
@@ -177,7 +187,7 @@ def resume_run(args: argparse.Namespace) -> tuple[Any, int, Path]:
     )
     learner, model_based = learner_of_algo(args.algo)
     cls: Any = learner.model_based_class() if model_based else learner.model_free_class()
-    model = cls.load(run_dir / CHECKPOINT_ZIP, env=env, device=args.device)
+    model = cls.load(run_dir / CHECKPOINT_ZIP, env=env, device=resolve_device(args.device, "--device"))
     model.load_replay_buffer(run_dir / CHECKPOINT_BUFFER)
     progress = run_dir / "progress.csv"
     if progress.exists():  # SB3's csv logger truncates: keep the rows logged before the interruption
