@@ -43,6 +43,10 @@ def test_dispatcher_reaches_eval_help():
         (["--hyperparams", "oops"], "key=value"),
         (["--model", "missing.zip", "--env", "UDUC/CartpoleBalance-v0"], "no such file"),
         (["--env", "UDUC/CartpoleBalance-v0"], "--env is for --model"),
+        (["--seeds", "-1"], "--seeds is the number of training seeds and must be >= 1, got -1"),
+        (["--seeds", "0"], "must be >= 1, got 0"),
+        (["--task", "walker_stnd"], "did you mean 'walker_stand'?"),
+        (["--task", "UDUC/WalkerStnd-thigh0.4-v0"], "did you mean 'UDUC/WalkerStand-thigh0.4-v0'?"),
     ],
 )
 def test_bad_input_is_one_clear_error(argv, message, capsys, tmp_path):
@@ -86,6 +90,8 @@ def test_list_shows_tasks_params_algorithms(capsys):
     out = capsys.readouterr().out
     for word in ("walker_stand", "joint_damping", "head_size", "MBPO+UDUC", "tiny"):
         assert word in out
+    assert "…" not in out  # at rich's 80 columns (not a terminal) no cell is cut, the class paths fold
+    assert max(len(line) for line in out.splitlines()) <= 80
 
 
 def test_stopped_sweep_returns_1_and_resumes(tmp_path, capsys):
@@ -121,7 +127,12 @@ def test_own_model_is_evaluated_without_training(tmp_path, capsys):
         str(out),
     ]
     assert main(argv) == 0
-    assert "my_policy" in capsys.readouterr().out
+    printed = " ".join(capsys.readouterr().out.split())
+    assert "my_policy" in printed
+    files = printed.split("Files: ")[1].split(", ")
+    assert "curves.png" in files and "robust_auc.csv" in files
+    assert "training_curves.png" not in printed and not (out / "training_curves.png").exists()
+    assert all((out / name.split("/")[-1]).is_file() for name in files)  # lists only what it wrote
     assert not (out / "models").exists()
     auc = (out / "robust_auc.csv").read_text().splitlines()
     assert [line.split(",")[:2] for line in auc[1:]] == [["model", "pole_mass"], ["model", "pole_length"]]

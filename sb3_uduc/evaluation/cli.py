@@ -205,6 +205,7 @@ def build_parser() -> argparse.ArgumentParser:
 
 
 def _list(console: Any) -> None:
+    from rich.markup import escape
     from rich.table import Table
 
     from sb3_uduc.envs import TASKS
@@ -222,12 +223,12 @@ def _list(console: Any) -> None:
             )
     console.print(t)
     a = Table(title="algorithms")
-    a.add_column("name")
+    a.add_column("name", no_wrap=True)
     a.add_column("label")
-    a.add_column("class")
+    a.add_column("class", overflow="fold")  # folded, never cut with "…": a class path is read whole
     a.add_column("what")
     for algo in ALGORITHMS.values():
-        a.add_row(algo.name, algo.label, algo.class_path, algo.description)
+        a.add_row(*(escape(text) for text in (algo.name, algo.label, algo.class_path, algo.description)))
     console.print(a)
     d = Table(title="domain-randomization ranges of the *-dr algorithms (--dr-ranges; U uniform, logU log)")
     for col in ("task", "name", "ranges"):
@@ -346,6 +347,11 @@ def main(argv: Sequence[str] | None = None) -> int:
         hyperparams = None
         if args.hyperparams:
             hyperparams = validate_hyperparams(parse_hyperparams(args.hyperparams), where="--hyperparams")
+        if args.seeds is not None and args.seeds < 1 and args.model is None:
+            raise ValueError(
+                f"--seeds is the number of training seeds and must be >= 1, got {args.seeds} "
+                f"(--seeds 3 trains seeds {args.seed_offset}..{args.seed_offset + 2}; --seed-offset sets the first)"
+            )
         seeds = None if args.seeds is None else tuple(range(args.seed_offset, args.seed_offset + args.seeds))
         cfg = make_config(
             args.config,
@@ -416,8 +422,7 @@ def main(argv: Sequence[str] | None = None) -> int:
         print_report(result.report, console)
     console.print(
         f"{result.n_done}/{result.n_cells} cells finished ({result.n_ran} in this run), "
-        f"wall time {time.perf_counter() - start:.0f} s. Files: {out}/robust_auc.md, robust_auc.csv, "
-        "paired.csv, nominal.csv, summary.csv, curves.png, training_curves.png, cells.jsonl"
+        f"wall time {time.perf_counter() - start:.0f} s. Files: {escape(str(out))}/" + ", ".join(result.files)
     )
     if result.failed:
         console.print(

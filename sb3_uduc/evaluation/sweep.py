@@ -36,7 +36,7 @@ from __future__ import annotations
 
 import time
 from collections.abc import Mapping
-from dataclasses import dataclass
+from dataclasses import dataclass, field
 from pathlib import Path
 from typing import Any
 
@@ -69,6 +69,7 @@ class SweepResult:
     :param interrupted: stopped early (``max_cells`` or Ctrl-C)
     :param wall_s: duration of this call
     :param report: every table of the sweep (:class:`sb3_uduc.evaluation.report.Report`)
+    :param files: names of the files written into ``out`` (the report's tables and figures, ``cells.jsonl``)
     """
 
     out: Path
@@ -83,6 +84,7 @@ class SweepResult:
     interrupted: bool
     wall_s: float
     report: Report | None = None
+    files: list[str] = field(default_factory=list)
 
     @property
     def complete(self) -> bool:
@@ -315,7 +317,7 @@ def _run_locked(
             if not interrupted:
                 failed.append((key, "its training cell failed"))
     report = plan_report(plan, store)
-    write_report(report, out)
+    files = write_report(report, out)
     n_done = sum(1 for k in (*plan.train, *plan.evals) if k in store)
     return SweepResult(
         out=out,
@@ -330,4 +332,5 @@ def _run_locked(
         interrupted=interrupted,
         wall_s=time.perf_counter() - start,
         report=report,
+        files=[Path(f).name for f in files] + ["cells.jsonl"],
     )

@@ -14,7 +14,7 @@ from dataclasses import asdict, dataclass, field, replace
 from pathlib import Path
 from typing import Any
 
-from sb3_uduc.envs import TaskSpec, get_task, parse_env_id
+from sb3_uduc.envs import TaskSpec, get_task, is_uduc_id, parse_env_id
 from sb3_uduc.evaluation.algorithm_hyperparams import check_overrides
 from sb3_uduc.evaluation.algorithms import ALGORITHMS, validate_algorithms
 from sb3_uduc.evaluation.dr import DEFAULT_DR_RANGE, DR_RANGE_NAMES, DRRangeError, resolve_dr_ranges
@@ -159,7 +159,7 @@ def make_config(preset: str = "default", **overrides: Any) -> SweepConfig:
     if cfg.grid_points < 2:
         raise ValueError(f"grid_points must be >= 2 (Robust-AUC needs two values), got {cfg.grid_points}")
     if not cfg.seeds and not cfg.model_path:
-        raise ValueError("at least one seed is needed")
+        raise ValueError(f"seeds must hold at least one training seed, got {cfg.seeds!r}")
     if cfg.timesteps is not None and cfg.timesteps < 1:
         raise ValueError(f"timesteps must be >= 1, got {cfg.timesteps}")
     if cfg.model_path and not Path(cfg.model_path).is_file():
@@ -221,4 +221,6 @@ def training_task(cfg: SweepConfig) -> TaskSpec:
     try:
         return get_task(cfg.task)
     except ValueError:
+        if not is_uduc_id(cfg.task):  # no suite ID either: the task's error, with its "did you mean"
+            raise
         return parse_env_id(cfg.task)[0]
