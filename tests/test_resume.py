@@ -149,3 +149,24 @@ def test_train_cli_resume_continues_from_the_checkpoint(tmp_path, capsys):
     assert "no config.yml" in capsys.readouterr().err
     assert train_main([]) == 2
     assert "--env is required" in capsys.readouterr().err
+
+
+def test_a_damaged_member_is_named_with_the_file(tmp_path):
+    import zipfile
+
+    path = tmp_path / "model.zip"
+    _tiny().save(path)
+    with zipfile.ZipFile(path) as archive:
+        info = archive.getinfo("ensemble.pth")
+    data = bytearray(path.read_bytes())
+    start = (
+        info.header_offset
+        + 30
+        + len(info.filename.encode())
+        + int.from_bytes(data[info.header_offset + 28 : info.header_offset + 30], "little")
+    )
+    middle = start + info.compress_size // 2
+    data[middle : middle + 16] = bytes(16)  # corrupt the member's data, not the zip's directory
+    path.write_bytes(bytes(data))
+    with pytest.raises(ValueError, match=r"model\.zip.*member 'ensemble\.pth' is damaged"):
+        SACWithModel.load(path)

@@ -16,6 +16,7 @@ import io
 import json
 import pathlib
 import zipfile
+import zlib
 from collections.abc import Iterable
 from typing import TYPE_CHECKING, Any, TypeVar
 
@@ -68,13 +69,26 @@ def _policy_module(archive: zipfile.ZipFile) -> str | None:
     return policy.get("__module__") if isinstance(policy, dict) else None
 
 
+def _damaged_member(archive: zipfile.ZipFile) -> tuple[str, str] | None:
+    """The first member whose data cannot be read back (bad CRC, cut short), with the reason; ``None`` if none."""
+    for info in archive.infolist():
+        try:
+            with archive.open(info) as member:
+                while member.read(1 << 20):
+                    pass
+        except (zipfile.BadZipFile, zlib.error, EOFError, OSError) as exc:
+            return info.filename, f"{type(exc).__name__}: {exc}"
+    return None
+
+
 def check_saved_zip(path: str | pathlib.Path | io.BufferedIOBase, cls: type) -> None:
     """One clear error for a missing file or a zip that ``cls`` cannot load.
 
     :param path: what was passed to ``cls.load``
     :param cls: the model-based learner class (its ``policy_aliases`` tell its own policy module)
     :raises FileNotFoundError: no such file (nor with ``.zip`` added)
-    :raises ValueError: not a zip, no ``ensemble.pth`` (a model-free zip), or another learner's zip
+    :raises ValueError: not a zip, a member that cannot be read back (named), no ``ensemble.pth`` (a
+        model-free zip), or another learner's zip
     """
     if isinstance(path, (str, pathlib.Path)):
         given = pathlib.Path(path)
@@ -89,10 +103,16 @@ def check_saved_zip(path: str | pathlib.Path | io.BufferedIOBase, cls: type) -> 
         with zipfile.ZipFile(source) as archive:
             names = set(archive.namelist())
             module = _policy_module(archive)
+            damaged = _damaged_member(archive)
         if position is not None:
             source.seek(position)
     except zipfile.BadZipFile as exc:
         raise ValueError(f"{path!r} is not a saved model (not a zip file: {exc})") from None
+    if damaged is not None:
+        raise ValueError(
+            f"{path!r}: its member {damaged[0]!r} is damaged ({damaged[1]}); the file was truncated or corrupted "
+            "after it was written: save the model again or load an earlier copy (a checkpoint)"
+        )
     name = cls.__name__
     own_module = cls.policy_aliases["MlpPolicy"].__module__  # type: ignore[attr-defined]
     base = _POLICY_MODULES.get(own_module, (name.removesuffix("WithModel"), name))[0]
