@@ -2,6 +2,7 @@
 
 from __future__ import annotations
 
+import importlib.util
 import json
 import subprocess
 import sys
@@ -42,12 +43,46 @@ def test_dispatcher_reaches_eval_help():
         (["--hyperparams", "oops"], "key=value"),
         (["--model", "missing.zip", "--env", "UDUC/CartpoleBalance-v0"], "no such file"),
         (["--env", "UDUC/CartpoleBalance-v0"], "--env is for --model"),
+        (["--seeds", "-1"], "--seeds is the number of training seeds and must be >= 1, got -1"),
+        (["--seeds", "0"], "must be >= 1, got 0"),
+        (["--task", "walker_stnd"], "did you mean 'walker_stand'?"),
+        (["--task", "UDUC/WalkerStnd-thigh0.4-v0"], "did you mean 'UDUC/WalkerStand-thigh0.4-v0'?"),
     ],
 )
 def test_bad_input_is_one_clear_error(argv, message, capsys, tmp_path):
-    assert main([*TINY, "--out", str(tmp_path), *argv]) == 2
+    folder = tmp_path / "out"
+    assert main([*TINY, "--out", str(folder), *argv]) == 2
     out = " ".join(capsys.readouterr().out.split())
     assert "error:" in out and message in out
+    assert not folder.exists()  # no results folder for a command that did not run
+
+
+@pytest.mark.skipif(importlib.util.find_spec("ray") is not None, reason="Ray is installed")
+def test_ray_backend_without_ray_keeps_the_extra_in_its_message_and_creates_no_folder(capsys, tmp_path):
+    folder = tmp_path / "X"
+    assert main([*TINY, "--backend", "ray", "--out", str(folder)]) == 2
+    out = " ".join(capsys.readouterr().out.split())
+    assert "pip install -e '.[ray]' (or pip install 'ray[default]')" in out  # rich read [ray] as markup
+    assert not folder.exists()
+
+
+def test_error_text_in_square_brackets_is_printed_as_is(capsys, tmp_path):
+    model = str(tmp_path / "m[red][ray].zip")
+    assert main([*TINY, "--model", model, "--env", "UDUC/CartpoleBalance-v0"]) == 2
+    out = "".join(capsys.readouterr().out.split())  # undo rich's wrapping of the long path
+    assert "m[red][ray].zip" in out and "nosuchfile" in out
+
+
+def test_a_model_of_another_env_is_refused_before_the_folder_exists(capsys, tmp_path):
+    from stable_baselines3 import SAC
+
+    path = tmp_path / "pendulum.zip"
+    SAC("MlpPolicy", "Pendulum-v1", policy_kwargs={"net_arch": [8]}, seed=0).save(path)
+    folder = tmp_path / "out"
+    argv = [*TINY, "--model", str(path), "--env", "UDUC/WalkerStand-v0", "--out", str(folder)]
+    assert main(argv) == 2
+    assert "error:" in capsys.readouterr().out
+    assert not folder.exists()
 
 
 def test_list_shows_tasks_params_algorithms(capsys):
@@ -55,6 +90,8 @@ def test_list_shows_tasks_params_algorithms(capsys):
     out = capsys.readouterr().out
     for word in ("walker_stand", "joint_damping", "head_size", "MBPO+UDUC", "tiny"):
         assert word in out
+    assert "…" not in out  # at rich's 80 columns (not a terminal) no cell is cut, the class paths fold
+    assert max(len(line) for line in out.splitlines()) <= 80
 
 
 def test_stopped_sweep_returns_1_and_resumes(tmp_path, capsys):
@@ -90,7 +127,12 @@ def test_own_model_is_evaluated_without_training(tmp_path, capsys):
         str(out),
     ]
     assert main(argv) == 0
-    assert "my_policy" in capsys.readouterr().out
+    printed = " ".join(capsys.readouterr().out.split())
+    assert "my_policy" in printed
+    files = printed.split("Files: ")[1].split(", ")
+    assert "curves.png" in files and "robust_auc.csv" in files
+    assert "training_curves.png" not in printed and not (out / "training_curves.png").exists()
+    assert all((out / name.split("/")[-1]).is_file() for name in files)  # lists only what it wrote
     assert not (out / "models").exists()
     auc = (out / "robust_auc.csv").read_text().splitlines()
     assert [line.split(",")[:2] for line in auc[1:]] == [["model", "pole_mass"], ["model", "pole_length"]]

@@ -249,3 +249,24 @@ def test_ctrl_c_writes_a_checkpoint_and_prints_one_line(tmp_path):
     assert train_main(["--resume", str(run), "--no-progress", "--eval-episodes", "1"]) == 0
     model = SACWithModel.load(run / "model.zip")
     assert model.num_timesteps == 300 and model._n_model_updates == 3  # at 100 (before Ctrl-C), 200, 300
+
+
+def test_a_damaged_member_is_named_with_the_file(tmp_path):
+    import zipfile
+
+    path = tmp_path / "model.zip"
+    _tiny().save(path)
+    with zipfile.ZipFile(path) as archive:
+        info = archive.getinfo("ensemble.pth")
+    data = bytearray(path.read_bytes())
+    start = (
+        info.header_offset
+        + 30
+        + len(info.filename.encode())
+        + int.from_bytes(data[info.header_offset + 28 : info.header_offset + 30], "little")
+    )
+    middle = start + info.compress_size // 2
+    data[middle : middle + 16] = bytes(16)  # corrupt the member's data, not the zip's directory
+    path.write_bytes(bytes(data))
+    with pytest.raises(ValueError, match=r"model\.zip.*member 'ensemble\.pth' is damaged"):
+        SACWithModel.load(path)

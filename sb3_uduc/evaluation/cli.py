@@ -205,6 +205,7 @@ def build_parser() -> argparse.ArgumentParser:
 
 
 def _list(console: Any) -> None:
+    from rich.markup import escape
     from rich.table import Table
 
     from sb3_uduc.envs import TASKS
@@ -222,12 +223,12 @@ def _list(console: Any) -> None:
             )
     console.print(t)
     a = Table(title="algorithms")
-    a.add_column("name")
+    a.add_column("name", no_wrap=True)
     a.add_column("label")
-    a.add_column("class")
+    a.add_column("class", overflow="fold")  # folded, never cut with "…": a class path is read whole
     a.add_column("what")
     for algo in ALGORITHMS.values():
-        a.add_row(algo.name, algo.label, algo.class_path, algo.description)
+        a.add_row(*(escape(text) for text in (algo.name, algo.label, algo.class_path, algo.description)))
     console.print(a)
     d = Table(title="domain-randomization ranges of the *-dr algorithms (--dr-ranges; U uniform, logU log)")
     for col in ("task", "name", "ranges"):
@@ -265,6 +266,8 @@ def _default_out(cfg: Any, fingerprint: dict[str, Any]) -> Path:
 
 def _report_only(args: argparse.Namespace, console: Any) -> int:
     """``--report-only``: recompute and print the tables of ``--out`` from its ``cells.jsonl``."""
+    from rich.markup import escape
+
     from sb3_uduc.evaluation.report import report_folder
     from sb3_uduc.evaluation.report_tables import print_report
 
@@ -278,10 +281,12 @@ def _report_only(args: argparse.Namespace, console: Any) -> int:
             alt_quantile="auto" if args.alt_quantile is None else args.alt_quantile,
         )
     except (ValueError, FileNotFoundError) as exc:
-        console.print(f"[red]error:[/red] {exc}")
+        console.print(f"[red]error:[/red] {escape(str(exc))}")
         return 2
     print_report(report, console)
-    console.print(f"recomputed from {Path(args.out) / 'cells.jsonl'}: " + ", ".join(f.name for f in files))
+    console.print(
+        f"recomputed from {escape(str(Path(args.out) / 'cells.jsonl'))}: " + ", ".join(f.name for f in files)
+    )
     return 0
 
 
@@ -292,6 +297,7 @@ def main(argv: Sequence[str] | None = None) -> int:
     :return: 0 when every cell finished, 1 when some failed or the sweep stopped early, 2 for bad input
     """
     from rich.console import Console
+    from rich.markup import escape
 
     args = build_parser().parse_args(list(sys.argv[1:] if argv is None else argv))
     tune_malloc_from_env()
@@ -304,6 +310,7 @@ def main(argv: Sequence[str] | None = None) -> int:
     if args.quick:
         args.config = "tiny"
     from sb3_uduc.evaluation.algorithms import UnknownAlgorithmError
+    from sb3_uduc.evaluation.backends import check_backend
     from sb3_uduc.evaluation.plan import (
         effective_hyperparams,
         hyperparams_rich_table,
@@ -329,7 +336,7 @@ def main(argv: Sequence[str] | None = None) -> int:
                     "../sweep.json of a sweep)"
                 )
             env_id = found[0]
-            console.print(f"--env {env_id} (from {found[1]})")
+            console.print(escape(f"--env {env_id} (from {found[1]})"))
         if args.env is not None and args.model is None:
             raise ValueError("--env is for --model; to train on a task use --task")
         dr_ranges = None
@@ -340,6 +347,11 @@ def main(argv: Sequence[str] | None = None) -> int:
         hyperparams = None
         if args.hyperparams:
             hyperparams = validate_hyperparams(parse_hyperparams(args.hyperparams), where="--hyperparams")
+        if args.seeds is not None and args.seeds < 1 and args.model is None:
+            raise ValueError(
+                f"--seeds is the number of training seeds and must be >= 1, got {args.seeds} "
+                f"(--seeds 3 trains seeds {args.seed_offset}..{args.seed_offset + 2}; --seed-offset sets the first)"
+            )
         seeds = None if args.seeds is None else tuple(range(args.seed_offset, args.seed_offset + args.seeds))
         cfg = make_config(
             args.config,
@@ -368,15 +380,16 @@ def main(argv: Sequence[str] | None = None) -> int:
         out = Path(args.out) if args.out else _default_out(cfg, sweep_fingerprint(plan))
         if args.workers < 1:
             raise ValueError(f"--workers must be >= 1, got {args.workers}")
-    except (ValueError, UnknownAlgorithmError, UnknownPresetError, FileNotFoundError) as exc:
-        console.print(f"[red]error:[/red] {exc}")
+        check_backend(args.backend)  # Ray missing: one error, before the results folder exists
+    except (ValueError, UnknownAlgorithmError, UnknownPresetError, FileNotFoundError, ImportError) as exc:
+        console.print(f"[red]error:[/red] {escape(str(exc))}")
         return 2
 
     what = "your model" if cfg.model_path else f"algos {' '.join(cfg.algos)}, seeds {list(cfg.seeds)}"
     console.print(
         f"[bold]eval sweep[/bold] {cfg.task}: {what}; {cfg.grid_points} values x "
         f"{len(cfg.params) or 'all'} parameter(s), {cfg.episodes} episodes; backend {args.backend} "
-        f"({args.workers} workers); results in {out}"
+        f"({args.workers} workers); results in {escape(str(out))}"
     )
     if plan.train:
         console.print(hyperparams_rich_table(effective_hyperparams(plan), plan.labels, list(cfg.hyperparams)))
@@ -401,7 +414,7 @@ def main(argv: Sequence[str] | None = None) -> int:
             console=console,
         )
     except (SweepMismatchError, SweepLockedError, ModelEnvMismatchError, ImportError) as exc:
-        console.print(f"[red]error:[/red] {exc}")
+        console.print(f"[red]error:[/red] {escape(str(exc))}")
         return 2
     from sb3_uduc.evaluation.report_tables import print_report
 
@@ -409,16 +422,15 @@ def main(argv: Sequence[str] | None = None) -> int:
         print_report(result.report, console)
     console.print(
         f"{result.n_done}/{result.n_cells} cells finished ({result.n_ran} in this run), "
-        f"wall time {time.perf_counter() - start:.0f} s. Files: {out}/robust_auc.md, robust_auc.csv, "
-        "paired.csv, nominal.csv, summary.csv, curves.png, training_curves.png, cells.jsonl"
+        f"wall time {time.perf_counter() - start:.0f} s. Files: {escape(str(out))}/" + ", ".join(result.files)
     )
     if result.failed:
         console.print(
             f"[red]{len(result.failed)} cell(s) failed; rerun the same command to retry them:[/red]"
         )
         for key, msg in result.failed[:10]:
-            console.print(f"  {key}: {msg}")
+            console.print(escape(f"  {key}: {msg}"))
     if not result.complete:
-        console.print(f"[yellow]sweep incomplete: rerun with --out {out} to resume[/yellow]")
+        console.print(f"[yellow]sweep incomplete: rerun with --out {escape(str(out))} to resume[/yellow]")
         return 1
     return 0

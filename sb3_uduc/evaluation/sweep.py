@@ -36,12 +36,12 @@ from __future__ import annotations
 
 import time
 from collections.abc import Mapping
-from dataclasses import dataclass
+from dataclasses import dataclass, field
 from pathlib import Path
 from typing import Any
 
 from sb3_uduc.evaluation.atomic_files import atomic_write_bytes
-from sb3_uduc.evaluation.backends import make_backend
+from sb3_uduc.evaluation.backends import check_backend, make_backend
 from sb3_uduc.evaluation.cell_store import CellStore
 from sb3_uduc.evaluation.plan import USER_MODEL, SweepPlan, make_plan, sweep_fingerprint
 from sb3_uduc.evaluation.report import Report, compute_report, write_report
@@ -69,6 +69,7 @@ class SweepResult:
     :param interrupted: stopped early (``max_cells`` or Ctrl-C)
     :param wall_s: duration of this call
     :param report: every table of the sweep (:class:`sb3_uduc.evaluation.report.Report`)
+    :param files: names of the files written into ``out`` (the report's tables and figures, ``cells.jsonl``)
     """
 
     out: Path
@@ -83,6 +84,7 @@ class SweepResult:
     interrupted: bool
     wall_s: float
     report: Report | None = None
+    files: list[str] = field(default_factory=list)
 
     @property
     def complete(self) -> bool:
@@ -155,16 +157,20 @@ def run_sweep(
         effective hyperparameters of every algorithm
     :raises sb3_uduc.evaluation.saved_models.ModelEnvMismatchError: a user model (``model_path``) whose spaces
         are not the environment's
+    :raises ImportError: ``backend="ray"`` without Ray (:func:`~sb3_uduc.evaluation.backends.check_backend`)
+
+    Every input error is raised before ``out`` is created.
     """
     from rich.console import Console
 
     start = time.perf_counter()
     console = console or Console()
     out = Path(out).resolve()
-    out.mkdir(parents=True, exist_ok=True)
+    check_backend(backend)  # every input error before the results folder exists
     plan = make_plan(config)
     if config.model_path:  # once, up front (not once per evaluation cell)
         check_model_env(config.model_path, plan.nominal_env_id)
+    out.mkdir(parents=True, exist_ok=True)
     with folder_lock(out):
         for stale in out.glob("models/.*.tmp"):  # a model write cut by a kill
             stale.unlink()
@@ -182,12 +188,15 @@ def _run_locked(
     console: Any,
     start: float,
 ) -> SweepResult:
+    from rich.markup import escape
     from rich.progress import BarColumn, MofNCompleteColumn, Progress, TextColumn, TimeElapsedColumn
 
     config = plan.config
     store = CellStore(out / "cells.jsonl")
     if store.repaired:
-        console.print(f"[yellow]{out / 'cells.jsonl'}: dropped a torn last line (interrupted write)[/yellow]")
+        console.print(
+            f"[yellow]{escape(str(out / 'cells.jsonl'))}: dropped a torn last line (interrupted write)[/yellow]"
+        )
     check_folder(out, plan, store)
 
     todo_train = [k for k in plan.train if k not in store]
@@ -269,7 +278,9 @@ def _run_locked(
                     for key, row, error in engine.wait():
                         if error is not None or row is None:
                             failed.append((key, f"{type(error).__name__}: {error}"))
-                            console.print(f"[red]cell {key} failed: {type(error).__name__}: {error}[/red]")
+                            console.print(
+                                f"[red]{escape(f'cell {key} failed: {type(error).__name__}: {error}')}[/red]"
+                            )
                             continue
                         if row["kind"] == "train":
                             data = row.pop("model_bytes", None)
@@ -299,14 +310,14 @@ def _run_locked(
                     fill()
         except KeyboardInterrupt:
             interrupted = True
-            console.print(f"[yellow]interrupted: rerun with --out {out} to resume[/yellow]")
+            console.print(f"[yellow]interrupted: rerun with --out {escape(str(out))} to resume[/yellow]")
         finally:
             engine.shutdown(cancel=interrupted)
         for key in blocked:
             if not interrupted:
                 failed.append((key, "its training cell failed"))
     report = plan_report(plan, store)
-    write_report(report, out)
+    files = write_report(report, out)
     n_done = sum(1 for k in (*plan.train, *plan.evals) if k in store)
     return SweepResult(
         out=out,
@@ -321,4 +332,5 @@ def _run_locked(
         interrupted=interrupted,
         wall_s=time.perf_counter() - start,
         report=report,
+        files=[Path(f).name for f in files] + ["cells.jsonl"],
     )

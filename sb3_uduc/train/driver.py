@@ -61,6 +61,7 @@ def run(args: argparse.Namespace) -> dict[str, Any]:
     """
     import torch
     from rich.console import Console
+    from rich.markup import escape
     from rich.table import Table
     from stable_baselines3.common.logger import configure
 
@@ -86,9 +87,9 @@ def run(args: argparse.Namespace) -> dict[str, Any]:
     resume_state: dict[str, Any] = (getattr(args, "resume_state", None) or {}) if done else {}
     dr_ranges = getattr(args, "dr_ranges", None)
     console.print(
-        f"[bold]{args.algo}[/bold] on [cyan]{args.env}[/cyan] for {n_timesteps} steps "
-        f"(variant {args.variant or 'paper'}, seed {args.seed}) -> {run_dir}"
-        + (f"\n  domain randomization: {describe_dr_ranges(dr_ranges)}" if dr_ranges else "")
+        f"[bold]{args.algo}[/bold] on [cyan]{escape(args.env)}[/cyan] for {n_timesteps} steps "
+        + escape(f"(variant {args.variant or 'paper'}, seed {args.seed}) -> {run_dir}")
+        + (escape(f"\n  domain randomization: {describe_dr_ranges(dr_ranges)}") if dr_ranges else "")
         + (f"  [yellow]resumed at step {done}[/yellow]" if done else "")
         + ("" if has_tb else "  [dim](tensorboard not installed: csv logs only)[/dim]")
     )
@@ -120,7 +121,7 @@ def run(args: argparse.Namespace) -> dict[str, Any]:
         raise TrainInterrupted(model.num_timesteps, run_dir) from None
     timings: dict[str, float] = results["timings"]
 
-    table = Table(title=f"{args.algo} on {args.env}")
+    table = Table(title=escape(f"{args.algo} on {args.env}"))
     table.add_column("quantity")
     table.add_column("value", justify="right")
     table.add_row("env steps", str(n_timesteps))
@@ -132,7 +133,7 @@ def run(args: argparse.Namespace) -> dict[str, Any]:
             f"eval return ({args.eval_episodes} ep.)",
             f"{results['eval_mean_return']:.1f} ± {results['eval_std_return']:.1f}",
         )
-    table.add_row("output", str(run_dir))
+    table.add_row("output", escape(str(run_dir)))
     console.print(table)
     return results
 
