@@ -20,46 +20,12 @@ from __future__ import annotations
 import argparse
 import json
 import time
-from collections.abc import Callable
 
-import gymnasium as gym
-import numpy as np
 import torch
 
 import sb3_uduc  # noqa: F401  (registers the UDUC/ IDs)
 from sb3_uduc.dynamics import EnsembleTrainer, NonFiniteLossError, ProbabilisticEnsemble
-
-
-def collect(
-    steps: int,
-    seed: int,
-    env_id: str = "UDUC/WalkerStand-v0",
-    policy: Callable[[np.ndarray], np.ndarray] | None = None,
-) -> tuple[np.ndarray, ...]:
-    """Transitions of ``env_id`` under ``policy`` (default: uniform random actions).
-
-    :param steps: env steps
-    :param seed: env and action seed
-    :param env_id: the env
-    :param policy: ``obs -> action``; ``None``: uniform random actions in ``[-1, 1]``
-    :return: ``obs, actions, next_obs, rewards`` (float32)
-    """
-    env = gym.make(env_id)
-    rng = np.random.default_rng(seed)
-    rows: list[tuple[np.ndarray, np.ndarray, np.ndarray, float]] = []
-    obs, _ = env.reset(seed=seed)
-    for _ in range(steps):
-        if policy is None:
-            action = rng.uniform(-1, 1, env.action_space.shape).astype(np.float32)
-        else:
-            action = policy(obs)
-        nxt, reward, terminated, truncated, _ = env.step(action)
-        rows.append((obs, action, nxt, float(reward)))
-        obs = nxt
-        if terminated or truncated:
-            obs, _ = env.reset()
-    env.close()
-    return tuple(np.asarray([r[i] for r in rows], dtype=np.float32) for i in range(4))
+from sb3_uduc.model_check import collect_transitions
 
 
 def main() -> None:
@@ -77,7 +43,7 @@ def main() -> None:
     parser.add_argument("--seed", type=int, default=0)
     args = parser.parse_args()
     torch.set_num_threads(1)
-    obs, act, nxt, rew = collect(args.steps, args.seed)
+    obs, act, nxt, rew = collect_transitions("UDUC/WalkerStand-v0", args.steps, args.seed).arrays()
     torch.manual_seed(args.seed)
     ens = ProbabilisticEnsemble(obs.shape[1], act.shape[1], ensemble_size=5, device="cpu")
     reg_coef = {"fdiv": 0.01, "l2": 0.1}.get(args.loss)  # Table 5's walker coefficients

@@ -17,11 +17,11 @@ import json
 
 import numpy as np
 import torch
-from fdiv_divergence import collect  # the same rollout loop (benchmarks/ is the script's folder)
 
 import sb3_uduc  # noqa: F401  (registers the UDUC/ IDs)
 from sb3_uduc import SACWithModel
 from sb3_uduc.dynamics.holdout import holdout_r2
+from sb3_uduc.model_check import collect_transitions
 
 
 def fit_of(path: str, env_id: str | None, steps: int, seed: int) -> dict[str, object]:
@@ -39,7 +39,9 @@ def fit_of(path: str, env_id: str | None, steps: int, seed: int) -> dict[str, ob
         raise SystemExit(f"{path}: the model records no env ID; pass --env")
     o, a, n, r = (
         torch.as_tensor(x)
-        for x in collect(steps, seed, env_id, policy=lambda obs: model.predict(obs, deterministic=False)[0])
+        for x in collect_transitions(
+            env_id, steps, seed, policy=lambda obs: model.predict(obs, deterministic=False)[0]
+        ).arrays()
     )
     ens = model.ensemble
     with torch.no_grad():

@@ -76,7 +76,7 @@ class Transitions:
 def collect_transitions(
     env_id: str, steps: int, seed: int, policy: Policy | None = None, **env_kwargs: float
 ) -> Transitions:
-    """Transitions of ``env_id`` under ``policy`` (default: uniform random actions in the action space).
+    """Transitions of ``env_id`` under ``policy`` (default: uniform random actions in the Box action space).
 
     Truncated episodes are reset; the stored ``next_obs`` is the true last observation.
 
@@ -92,12 +92,16 @@ def collect_transitions(
     if int(steps) < 1:
         raise ValueError(f"steps must be >= 1, got {steps}")
     env = make_env(env_id, randomize=None, **env_kwargs)
-    space = env.action_space
-    space.seed(int(seed))
+    low, high = env.action_space.low, env.action_space.high  # type: ignore[attr-defined]
+    rng = np.random.default_rng(int(seed))
     obs_rows, act_rows, next_rows, rew_rows = [], [], [], []
     obs, _ = env.reset(seed=int(seed))
     for _ in range(int(steps)):
-        action = space.sample() if policy is None else np.asarray(policy(obs), dtype=np.float32)
+        action = (
+            rng.uniform(low, high).astype(np.float32)
+            if policy is None
+            else np.asarray(policy(obs), dtype=np.float32)
+        )
         nxt, reward, terminated, truncated, _ = env.step(action)
         obs_rows.append(obs)
         act_rows.append(action)
