@@ -1,4 +1,4 @@
-"""Command line: ``python -m sb3_uduc {train,eval,cartpole,cartpole-regime} ...`` (also installed as ``sb3-uduc``)."""
+"""Command line: ``python -m sb3_uduc {train,eval,video,cartpole,cartpole-regime} ...`` (also installed as ``sb3-uduc``)."""
 
 from __future__ import annotations
 
@@ -13,6 +13,10 @@ COMMANDS: dict[str, tuple[str, str]] = {
         "train a model-based learner (SAC/TD3/TQC/CrossQ + MBPO) or its model-free algorithm from a zoo config",
     ),
     "eval": ("sb3_uduc.evaluation.cli", "robustness sweep: train on nominal, test on perturbed tasks"),
+    "video": (
+        "sb3_uduc.video",
+        "record deterministic episodes of a saved model to MP4/GIF, several envs side by side ([video] extra)",
+    ),
     "cartpole": ("sb3_uduc.experiments.cartpole.cli", "the cart-pole study (physics ensemble + CEM-MPC)"),
     "cartpole-regime": (
         "sb3_uduc.experiments.cartpole_regime.cli",

@@ -34,6 +34,17 @@ def test_extras_declare_tensorboard():
     assert "rl_zoo3" in extras["zoo"]
 
 
+def test_video_extra_is_optional_and_in_dev():
+    cfg = configparser.ConfigParser()
+    cfg.read(REPO / "setup.cfg")
+    for extra in ("video", "dev"):
+        assert (
+            "imageio>=" in cfg["options.extras_require"][extra]
+            and "imageio-ffmpeg" in cfg["options.extras_require"][extra]
+        )
+    assert "imageio" not in cfg["options"]["install_requires"]
+
+
 def _can_build_wheels() -> bool:
     try:  # setuptools >= 70.1 builds wheels itself; older ones need the wheel package
         return importlib.util.find_spec("setuptools.command.bdist_wheel") is not None or (
