@@ -17,7 +17,10 @@ iteration (in a shuffled order), for ``--iters`` iterations, and each call is ti
 Reported per implementation: the median call time (and the 10th percentile, "p10"); ratios and FLOP/s fractions
 are medians over iterations of the ratio within the iteration. Usage::
 
-    python benchmarks/ensemble.py [--threads N] [--iters 150] [--malloc tuned|default] [--out FILE.json]
+    python benchmarks/ensemble.py [--threads N] [--iters 150] [--malloc tuned|default] [--device cpu|cuda]
+        [--out FILE.json]
+
+On ``--device cuda`` every call is timed between two ``torch.cuda.synchronize()`` calls.
 """
 
 from __future__ import annotations
@@ -101,11 +104,20 @@ class MbrlStyleEnsemble(nn.Module):
 
 
 # ---------------------------------------------------------------------- timing helpers
-def _alternating(fns: dict[str, Callable[[], object]], iters: int, warmup: int = 5) -> dict[str, list[float]]:
+def _sync(device: str) -> None:
+    """Wait for the device's queued kernels (CUDA runs them asynchronously; a no-op on the CPU)."""
+    if torch.device(device).type == "cuda":
+        torch.cuda.synchronize(device)
+
+
+def _alternating(
+    fns: dict[str, Callable[[], object]], iters: int, warmup: int = 5, device: str = "cpu"
+) -> dict[str, list[float]]:
     """Seconds per call of every ``fn``: each iteration calls every ``fn`` once (shuffled order), timing each."""
     for fn in fns.values():
         for _ in range(warmup):
             fn()
+    _sync(device)
     times: dict[str, list[float]] = {k: [] for k in fns}
     order = list(fns)
     shuffler = random.Random(0)
@@ -116,6 +128,7 @@ def _alternating(fns: dict[str, Callable[[], object]], iters: int, warmup: int =
         for name in order:
             start = time.perf_counter()
             fns[name]()
+            _sync(device)
             times[name].append(time.perf_counter() - start)
     return times
 
@@ -136,8 +149,8 @@ def _matmul_flops(in_dim: int, out_dim: int, n_members: int, rows: int) -> tuple
 MM_SIZE = 2048
 
 
-def _mm_call(size: int = MM_SIZE) -> Callable[[], object]:
-    a, b = torch.randn(size, size), torch.randn(size, size)
+def _mm_call(size: int = MM_SIZE, device: str = "cpu") -> Callable[[], object]:
+    a, b = torch.randn(size, size, device=device), torch.randn(size, size, device=device)
     return lambda: torch.mm(a, b)
 
 
@@ -156,7 +169,7 @@ def _nll_step(
 
 
 def _trainer_step(trainer: EnsembleTrainer, x: torch.Tensor, y: torch.Tensor) -> Callable[[], None]:
-    w = torch.ones(trainer.ensemble.ensemble_size, x.shape[-2])
+    w = torch.ones(trainer.ensemble.ensemble_size, x.shape[-2], device=x.device)
 
     def step() -> None:
         trainer._step(x, y, w)
@@ -190,8 +203,12 @@ def main(argv: list[str] | None = None) -> int:
         default="tuned",
         help="tuned: sb3_uduc.tune_malloc() first, as the sb3-uduc command-line tools do; default: glibc's own",
     )
+    parser.add_argument("--device", default="cpu", help="torch device, e.g. cpu or cuda (default: cpu)")
     parser.add_argument("--out", type=Path, default=Path("results/benchmarks/ensemble.json"))
     args = parser.parse_args(argv)
+    device = args.device
+    if torch.device(device).type == "cuda" and not torch.cuda.is_available():
+        parser.error(f"--device {device}: torch {torch.__version__} sees no CUDA device; valid here: cpu")
     if args.threads is not None:
         torch.set_num_threads(args.threads)
     if args.malloc == "tuned" and not tune_malloc():
@@ -200,11 +217,14 @@ def main(argv: list[str] | None = None) -> int:
     load_start = os.getloadavg()
     print(
         f"torch {torch.__version__}, {torch.get_num_threads()} threads, {os.cpu_count()} CPUs, "
-        f"malloc {args.malloc}, load {load_start}"
+        f"malloc {args.malloc}, load {load_start}, device {device}"
+        + (f" ({torch.cuda.get_device_name(device)})" if torch.device(device).type == "cuda" else "")
     )
     mm_flops = 2.0 * MM_SIZE**3
     results: dict[str, object] = {
         "threads": torch.get_num_threads(),
+        "device": device,
+        "device_name": torch.cuda.get_device_name(device) if torch.device(device).type == "cuda" else "cpu",
         "iters": args.iters,
         "malloc": args.malloc,
         "cases": {},
@@ -212,14 +232,14 @@ def main(argv: list[str] | None = None) -> int:
     rows_md = []
     for n_members, (obs_dim, act_dim) in CASES.items():
         in_dim, out_dim = obs_dim + act_dim, obs_dim + 1
-        x = torch.randn(n_members, BATCH, in_dim)
-        y = torch.randn(n_members, BATCH, out_dim)
-        ours = ProbabilisticEnsemble(obs_dim, act_dim, n_members, HIDDEN, device="cpu")
-        loop = LoopEnsemble(in_dim, out_dim, n_members)
-        mbrl = MbrlStyleEnsemble(in_dim, out_dim, n_members)
+        x = torch.randn(n_members, BATCH, in_dim, device=device)
+        y = torch.randn(n_members, BATCH, out_dim, device=device)
+        ours = ProbabilisticEnsemble(obs_dim, act_dim, n_members, HIDDEN, device=device)
+        loop = LoopEnsemble(in_dim, out_dim, n_members).to(device)
+        mbrl = MbrlStyleEnsemble(in_dim, out_dim, n_members).to(device)
         # The three layer implementations get the same optimizer: torch's default Adam (a per-tensor loop on
         # CPU, as a user would write it) and the fused Adam kernel (what EnsembleTrainer uses).
-        fns: dict[str, Callable[[], object]] = {"mm": _mm_call()}
+        fns: dict[str, Callable[[], object]] = {"mm": _mm_call(device=device)}
         for name, model in (("ours", ours), ("loop", loop), ("mbrl", mbrl)):
             fns[name] = _nll_step(model, torch.optim.Adam(model.parameters(), lr=3e-4), x, y)
             fused = torch.optim.Adam(model.parameters(), lr=3e-4, fused=True)
@@ -228,15 +248,15 @@ def main(argv: list[str] | None = None) -> int:
         # Full trainer steps (fused Adam, finite checks, grad norm, per-step Polyak), shared rows (the default).
         xs, ys = x[0], y[0]
         for loss in ("nll", "uduc", "l2", "fdiv"):
-            ens = ProbabilisticEnsemble(obs_dim, act_dim, n_members, HIDDEN, device="cpu")
+            ens = ProbabilisticEnsemble(obs_dim, act_dim, n_members, HIDDEN, device=device)
             reg = None if loss == "nll" else 1e-2
             fns[f"trainer_{loss}"] = _trainer_step(
                 EnsembleTrainer(ens, loss=loss, reg_coef=reg, seed=0), xs, ys
             )
-        ens_r = ProbabilisticEnsemble(obs_dim, act_dim, n_members, HIDDEN, device="cpu")
+        ens_r = ProbabilisticEnsemble(obs_dim, act_dim, n_members, HIDDEN, device=device)
         trainer_r = EnsembleTrainer(ens_r, loss="uduc", bootstrap="resample", seed=0)
         fns["trainer_uduc_resample"] = _trainer_step(trainer_r, x, y)
-        times = _alternating(fns, args.iters)
+        times = _alternating(fns, args.iters, device=device)
         median = {k: statistics.median(v) for k, v in times.items()}
         p10 = {k: _p10(v) for k, v in times.items()}
 
@@ -265,8 +285,8 @@ def main(argv: list[str] | None = None) -> int:
 
         # Prediction of 100k rows: grouped (one member per row) vs all members.
         n_rows = 100_000
-        obs, act = torch.randn(n_rows, obs_dim), torch.randn(n_rows, act_dim)
-        gen = torch.Generator().manual_seed(0)
+        obs, act = torch.randn(n_rows, obs_dim, device=device), torch.randn(n_rows, act_dim, device=device)
+        gen = torch.Generator(device).manual_seed(0)
         pred = _alternating(
             {
                 "grouped": lambda o=obs, a=act, e=ours, g=gen: e.predict(o, a, generator=g),
@@ -274,6 +294,7 @@ def main(argv: list[str] | None = None) -> int:
             },
             max(5, args.iters // 10),
             warmup=2,
+            device=device,
         )
         case = {
             "obs_dim": obs_dim,

@@ -57,7 +57,9 @@ class RandomBoxEnv(gym.Env):
         return np.zeros(self.obs_dim, np.float32), 0.0, False, False, {}
 
 
-def make_model(net: list[int], obs_dim: int, act_dim: int, buffer_size: int, seed: int) -> SAC:
+def make_model(
+    net: list[int], obs_dim: int, act_dim: int, buffer_size: int, seed: int, device: str = "cpu"
+) -> SAC:
     """A SAC model whose replay buffer holds ``buffer_size`` random transitions.
 
     :param net: hidden layer sizes of the actor and the critics
@@ -65,6 +67,7 @@ def make_model(net: list[int], obs_dim: int, act_dim: int, buffer_size: int, see
     :param act_dim: action dimension
     :param buffer_size: number of transitions
     :param seed: seed of the model and of the transitions
+    :param device: torch device of the model and of its replay buffer
     :return: the model
     """
     model = SAC(
@@ -72,7 +75,7 @@ def make_model(net: list[int], obs_dim: int, act_dim: int, buffer_size: int, see
         RandomBoxEnv(obs_dim, act_dim),
         buffer_size=buffer_size,
         learning_starts=0,
-        device="cpu",
+        device=device,
         seed=seed,
         policy_kwargs={"net_arch": net},
     )
@@ -125,6 +128,12 @@ def check_agreement(model: SAC, steps: int, batch_size: int, seed: int) -> float
         return max(float((a - b).abs().max()) for a, b in pairs)
 
 
+def _sync(device: th.device) -> None:
+    """Wait for the device's queued kernels (CUDA runs them asynchronously; a no-op on the CPU)."""
+    if device.type == "cuda":
+        th.cuda.synchronize(device)
+
+
 def run_rounds(model: SAC, rounds: int, steps: int, batch_size: int, seed: int) -> list[dict[str, Any]]:
     """Time ``rounds`` alternating rounds on one model copy per implementation.
 
@@ -143,8 +152,10 @@ def run_rounds(model: SAC, rounds: int, steps: int, batch_size: int, seed: int) 
         order_rng.shuffle(names)
         seconds = {}
         for name in names:
+            _sync(model.device)
             t0 = time.perf_counter()
             IMPLEMENTATIONS[name](models[name], steps, batch_size)
+            _sync(model.device)
             seconds[name] = time.perf_counter() - t0
         if r > 0:  # round 0 warms up (allocator, fused-Adam switch, caches)
             results.append({**seconds, "first": names[0], "load_1min": os.getloadavg()[0]})
@@ -173,15 +184,18 @@ def main() -> None:
         default="tuned",
         help="tuned: sb3_uduc.tune_malloc() first (as the sb3-uduc command-line tools do); default: glibc's own",
     )
+    p.add_argument("--device", default="cpu", help="torch device, e.g. cpu or cuda (default: cpu)")
     p.add_argument("--out", default="benchmarks/results")
     args = p.parse_args()
+    if th.device(args.device).type == "cuda" and not th.cuda.is_available():
+        p.error(f"--device {args.device}: torch {th.__version__} sees no CUDA device; valid here: cpu")
     th.set_num_threads(args.threads)
     if args.malloc == "tuned":
         tune_malloc()
     net = [int(n) for n in args.net.split(",") if n.strip()]
     load_start = os.getloadavg()
 
-    model = make_model(net, args.obs_dim, args.act_dim, args.buffer_size, args.seed)
+    model = make_model(net, args.obs_dim, args.act_dim, args.buffer_size, args.seed, args.device)
     max_diff = (
         check_agreement(model, args.check_steps, args.batch_size, args.seed) if args.check_steps > 0 else None
     )
@@ -207,7 +221,7 @@ def main() -> None:
     table = Table(
         title=(
             f"SAC update, net {net}, batch {args.batch_size}, obs {args.obs_dim}, act {args.act_dim}, "
-            f"{args.threads} thread(s): {args.rounds} rounds x {steps} steps"
+            f"{args.threads} thread(s), {args.device}: {args.rounds} rounds x {steps} steps"
         )
     )
     for col in ("implementation", "updates/s (median)", "min", "max", "ms/update"):
@@ -243,6 +257,10 @@ def main() -> None:
         "act_dim": args.act_dim,
         "buffer_size": args.buffer_size,
         "threads": args.threads,
+        "device": args.device,
+        "device_name": th.cuda.get_device_name(args.device)
+        if th.device(args.device).type == "cuda"
+        else "cpu",
         "malloc": args.malloc,
         "rounds": args.rounds,
         "steps_per_round": steps,
@@ -259,7 +277,9 @@ def main() -> None:
         "agreement_max_param_diff": max_diff,
         "per_round": [{**r, "ratio": ratio} for r, ratio in zip(rounds, ratios, strict=True)],
     }
-    path = out / "sac_update.json"
+    path = out / (
+        "sac_update.json" if args.device == "cpu" else f"sac_update_{th.device(args.device).type}.json"
+    )
     path.write_text(json.dumps(result, indent=2))
     console.print(f"wrote {path}")
 

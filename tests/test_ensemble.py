@@ -14,14 +14,16 @@ from sb3_uduc.dynamics import ProbabilisticEnsemble
 OBS, ACT, B = 3, 2, 4
 
 
-def _ensemble(seed: int = 0, **kwargs: object) -> ProbabilisticEnsemble:
+def _ensemble(seed: int = 0, device: str = "cpu", **kwargs: object) -> ProbabilisticEnsemble:
     torch.manual_seed(seed)
     kwargs.setdefault("hidden_sizes", (16, 16))
-    ens = ProbabilisticEnsemble(OBS, ACT, ensemble_size=B, device="cpu", **kwargs)  # type: ignore[arg-type]
+    ens = ProbabilisticEnsemble(OBS, ACT, ensemble_size=B, device=device, **kwargs)  # type: ignore[arg-type]
     g = torch.Generator().manual_seed(seed + 100)
-    with torch.no_grad():  # non-trivial biases and bounds, so the test sees them
+    with (
+        torch.no_grad()
+    ):  # non-trivial biases and bounds, so the test sees them (same values on every device)
         for p in ens.ordered_parameters():
-            p.add_(0.1 * torch.randn(p.shape, generator=g))
+            p.add_(0.1 * torch.randn(p.shape, generator=g).to(p.device))
     return ens
 
 
@@ -33,7 +35,7 @@ def _data(n: int = 50, seed: int = 1) -> tuple[torch.Tensor, torch.Tensor]:
 def _member_mlp(ens: ProbabilisticEnsemble, b: int) -> nn.Sequential:
     layers: list[nn.Module] = []
     for i, (w, bias) in enumerate(zip(ens.weights, ens.biases, strict=True)):
-        linear = nn.Linear(w.shape[1], w.shape[2])
+        linear = nn.Linear(w.shape[1], w.shape[2], device=w.device)
         with torch.no_grad():
             linear.weight.copy_(w[b].T)
             linear.bias.copy_(bias[b, 0])
@@ -43,8 +45,8 @@ def _member_mlp(ens: ProbabilisticEnsemble, b: int) -> nn.Sequential:
     return nn.Sequential(*layers)
 
 
-def test_batched_ensemble_equals_separate_member_mlps() -> None:
-    ens = _ensemble()
+def test_batched_ensemble_equals_separate_member_mlps(device: str) -> None:
+    ens = _ensemble(device=device)
     obs, act = _data()
     x = ens.normalize_inputs(obs, act)
     mean, logvar = ens(x.expand(B, -1, -1).contiguous())
@@ -60,9 +62,9 @@ def test_batched_ensemble_equals_separate_member_mlps() -> None:
     torch.testing.assert_close(logvar_shared, logvar, rtol=1e-5, atol=1e-6)
 
 
-def test_logvar_is_softly_bounded() -> None:
-    ens = _ensemble()
-    x = 100.0 * torch.randn(200, OBS + ACT)
+def test_logvar_is_softly_bounded(device: str) -> None:
+    ens = _ensemble(device=device)
+    x = 100.0 * torch.randn(200, OBS + ACT, device=device)
     _, logvar = ens(x)
     # The two softplus bounds overshoot by at most log(1 + exp(-(max - min))) ~ 3e-5 here.
     assert bool((logvar <= ens.max_logvar + 1e-4).all())
@@ -73,18 +75,18 @@ def test_logvar_is_softly_bounded() -> None:
 
 
 @pytest.mark.parametrize(("use_target", "n_rows"), [(False, 301), (True, 301), (False, 2 * B * 4096 + 77)])
-def test_grouped_predict_equals_full_computation(use_target: bool, n_rows: int) -> None:
+def test_grouped_predict_equals_full_computation(use_target: bool, n_rows: int, device: str) -> None:
     """Grouped prediction equals the all-member computation (the last case spans several row chunks)."""
-    ens = _ensemble()
+    ens = _ensemble(device=device)
     ens.update_target(0.0)
     with torch.no_grad():  # make the targets differ from theta
         for t in ens.target_parameters():
             t.mul_(0.5)
-    obs, act = _data(n_rows)
-    member_idx = torch.randint(B, (n_rows,), generator=torch.Generator().manual_seed(3))
+    obs, act = (t.to(device) for t in _data(n_rows))
+    member_idx = torch.randint(B, (n_rows,), generator=torch.Generator().manual_seed(3)).to(device)
     next_obs, reward = ens.predict(obs, act, member_idx=member_idx, use_target=use_target, deterministic=True)
     mean, _ = ens.members_distribution(obs, act, use_target=use_target)
-    rows = torch.arange(n_rows)
+    rows = torch.arange(n_rows, device=device)
     torch.testing.assert_close(next_obs, obs + mean[member_idx, rows, :OBS], rtol=1e-5, atol=1e-5)
     torch.testing.assert_close(reward, mean[member_idx, rows, OBS], rtol=1e-5, atol=1e-5)
     # A subset of members (compacted weights) gives the same rows.
@@ -93,15 +95,15 @@ def test_grouped_predict_equals_full_computation(use_target: bool, n_rows: int) 
     torch.testing.assert_close(next_sub, obs + mean[subset, rows, :OBS], rtol=1e-5, atol=1e-5)
 
 
-def test_predict_sampling_noise_and_generator() -> None:
-    ens = _ensemble()
-    obs, act = _data(4000)
+def test_predict_sampling_noise_and_generator(device: str) -> None:
+    ens = _ensemble(device=device)
+    obs, act = (t.to(device) for t in _data(4000))
     obs = obs[:1].expand(4000, -1).contiguous()  # one (s, a), many samples from member 2
     act = act[:1].expand(4000, -1).contiguous()
-    member = torch.full((4000,), 2)
-    a = ens.predict(obs, act, member_idx=member, generator=torch.Generator().manual_seed(5))
-    b = ens.predict(obs, act, member_idx=member, generator=torch.Generator().manual_seed(5))
-    c = ens.predict(obs, act, member_idx=member, generator=torch.Generator().manual_seed(6))
+    member = torch.full((4000,), 2, device=device)
+    a = ens.predict(obs, act, member_idx=member, generator=torch.Generator(device).manual_seed(5))
+    b = ens.predict(obs, act, member_idx=member, generator=torch.Generator(device).manual_seed(5))
+    c = ens.predict(obs, act, member_idx=member, generator=torch.Generator(device).manual_seed(6))
     assert torch.equal(a[0], b[0]) and torch.equal(a[1], b[1])
     assert not torch.equal(a[0], c[0])
     mean, logvar = ens.members_distribution(obs[:1], act[:1])
@@ -126,8 +128,8 @@ def test_random_member_sampling_uses_elites_only() -> None:
         ens.set_elites([B])
 
 
-def test_update_target_polyak() -> None:
-    ens = _ensemble()
+def test_update_target_polyak(device: str) -> None:
+    ens = _ensemble(device=device)
     theta = [p.detach().clone() for p in ens.ordered_parameters()]
     assert [t.shape for t in ens.target_parameters()] == [p.shape for p in theta]
     with torch.no_grad():
@@ -145,9 +147,9 @@ def test_update_target_polyak() -> None:
         ens.update_target(1.5)
 
 
-def test_gradients_reach_theta_never_theta_bar() -> None:
-    ens = _ensemble()
-    x = torch.randn(10, OBS + ACT)
+def test_gradients_reach_theta_never_theta_bar(device: str) -> None:
+    ens = _ensemble(device=device)
+    x = torch.randn(10, OBS + ACT, device=device)
     mean, logvar = ens(x)
     t_mean, _ = ens(x, use_target=True)
     (mean.sum() + logvar.sum() + t_mean.sum()).backward()
@@ -167,9 +169,9 @@ def test_normalizer_mean_std_and_floor() -> None:
     torch.testing.assert_close(x[:, [0, 2, 3, 4]].std(0), torch.ones(4), atol=1e-4, rtol=0)
 
 
-def test_state_dict_round_trip_reproduces_predictions() -> None:
-    ens = _ensemble(seed=0)
-    obs, act = _data(100)
+def test_state_dict_round_trip_reproduces_predictions(device: str) -> None:
+    ens = _ensemble(seed=0, device=device)
+    obs, act = (t.to(device) for t in _data(100))
     ens.fit_normalizer(obs * 3 + 1, act)
     with torch.no_grad():
         for t in ens.target_parameters():
@@ -181,10 +183,10 @@ def test_state_dict_round_trip_reproduces_predictions() -> None:
     buffer = io.BytesIO()
     torch.save(ens.state_dict(), buffer)
     buffer.seek(0)
-    other = _ensemble(seed=7)
+    other = _ensemble(seed=7, device=device)
     other.load_state_dict(torch.load(buffer))
     for use_target in (False, True):
-        gen_a, gen_b = torch.Generator().manual_seed(1), torch.Generator().manual_seed(1)
+        gen_a, gen_b = torch.Generator(device).manual_seed(1), torch.Generator(device).manual_seed(1)
         a = ens.predict(obs, act, use_target=use_target, generator=gen_a)
         b = other.predict(obs, act, use_target=use_target, generator=gen_b)
         assert torch.equal(a[0], b[0]) and torch.equal(a[1], b[1])

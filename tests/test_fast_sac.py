@@ -57,7 +57,7 @@ def _fill(model: SAC, n: int = 600, seed: int = 0) -> None:
         )
 
 
-def _make(net_arch: list[int] | None = None, **kwargs: Any) -> SAC:
+def _make(net_arch: list[int] | None = None, device: str = "cpu", **kwargs: Any) -> SAC:
     policy_kwargs = {"net_arch": net_arch or [64, 64]}
     policy_kwargs.update(kwargs.pop("policy_kwargs", {}))
     model = SAC(
@@ -65,7 +65,7 @@ def _make(net_arch: list[int] | None = None, **kwargs: Any) -> SAC:
         RandomBoxEnv(),
         buffer_size=1000,
         learning_starts=0,
-        device="cpu",
+        device=device,
         seed=0,
         policy_kwargs=policy_kwargs,
         **kwargs,
@@ -151,8 +151,8 @@ def _optimizers(model: SAC) -> list[th.optim.Optimizer]:
         pytest.param({"net_arch": [32, 48, 16], "gamma": 0.9, "tau": 0.02}, id="3-layers"),
     ],
 )
-def test_matches_sb3_train(kwargs: dict[str, Any]) -> None:
-    reference = _make(**kwargs)
+def test_matches_sb3_train(kwargs: dict[str, Any], device: str) -> None:
+    reference = _make(device=device, **kwargs)
     fast = copy.deepcopy(reference)
     assert supports_fast_update(fast) == (True, "")
     _train_both(reference, fast, calls=[10], batch_size=64)
@@ -161,6 +161,7 @@ def test_matches_sb3_train(kwargs: dict[str, Any]) -> None:
     _train_both(reference, fast, calls=[3, 1], batch_size=50)
     _assert_same_model(reference, fast)
     assert fast.actor.optimizer.param_groups[0]["fused"] is True
+    assert next(fast.actor.parameters()).device.type == device
 
 
 def test_target_update_interval_skips_steps() -> None:

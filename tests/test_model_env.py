@@ -167,13 +167,15 @@ def test_real_ensemble_rollout_is_seeded_and_random_member():
     assert len(np.unique(c.next_obs[:, 0].round(6))) > 1
 
 
-def test_model_replay_buffer_batch_write_wraps_and_resizes():
-    buf = ModelReplayBuffer(10, OBS_SPACE, ACT_SPACE, device="cpu")
+def test_model_replay_buffer_batch_write_wraps_and_resizes(device):
+    buf = ModelReplayBuffer(10, OBS_SPACE, ACT_SPACE, device=device)
     n = 14
     obs = np.arange(n * OBS_DIM, dtype=np.float32).reshape(n, OBS_DIM)
     buf.add_batch(obs, obs + 1, np.zeros((n, ACT_DIM)), np.arange(n, dtype=np.float32), np.zeros(n))
     assert buf.size() == 10 and buf.full and buf.n_added == 14
     assert sorted(buf.rewards[:, 0].tolist()) == list(range(4, 14))  # the newest 10 survive
+    batch = buf.sample(4)
+    assert batch.observations.device.type == device and batch.observations.shape == (4, OBS_DIM)
     buf.resize(6)
     assert buf.size() == 6 and sorted(buf.rewards[: buf.size(), 0].tolist()) == list(range(8, 14))
     buf.resize(20)

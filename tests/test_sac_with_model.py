@@ -37,6 +37,17 @@ def _tiny(env_id: str = "Pendulum-v1", **kw) -> SACWithModel:
     return SACWithModel("MlpPolicy", env_id, **{**TINY, "seed": 0, **kw})
 
 
+def test_learns_on_each_device(device):
+    """Ensemble, rollouts, both buffers and the SAC update on ``device`` (``make test-gpu``: on CUDA)."""
+    model = _tiny(device=device)
+    model.learn(250)
+    assert model._n_model_updates == 2 and model.synthetic_buffer.size() > 0
+    assert model.ensemble.device.type == device and model.device.type == device
+    batch = model.synthetic_buffer.sample(8)
+    assert batch.observations.device.type == device
+    assert all(bool(th.isfinite(p).all()) for p in model.policy.parameters())
+
+
 def test_rollout_length_schedule():
     assert [rollout_length(e, [20, 150, 1, 1]) for e in (0, 50, 500)] == [1, 1, 1]
     assert [rollout_length(e, [20, 300, 1, 25]) for e in (0, 20, 160, 300, 400)] == [1, 1, 13, 25, 25]

@@ -32,10 +32,10 @@ def _toy(n: int, seed: int, noise: float = 0.1, lo: float = -1.0, hi: float = 1.
 
 
 def _small(
-    seed: int = 0, ensemble_size: int = 3, hidden: tuple[int, ...] = (16, 16)
+    seed: int = 0, ensemble_size: int = 3, hidden: tuple[int, ...] = (16, 16), device: str = "cpu"
 ) -> ProbabilisticEnsemble:
     torch.manual_seed(seed)
-    return ProbabilisticEnsemble(1, 1, ensemble_size=ensemble_size, hidden_sizes=hidden, device="cpu")
+    return ProbabilisticEnsemble(1, 1, ensemble_size=ensemble_size, hidden_sizes=hidden, device=device)
 
 
 def test_regression_recovers_mean_and_noise_variance() -> None:
@@ -322,18 +322,19 @@ def test_non_finite_loss_refuses_the_step() -> None:
     assert all(bool(torch.isfinite(v).all()) for k, v in after.items() if v.is_floating_point())
 
 
-def test_fit_buffer_uses_sb3_replay_buffer() -> None:
+def test_fit_buffer_uses_sb3_replay_buffer(device: str) -> None:
     obs_space = gym.spaces.Box(-np.inf, np.inf, (1,), np.float32)
     act_space = gym.spaces.Box(-1, 1, (1,), np.float32)
-    buffer = ReplayBuffer(400, obs_space, act_space, device="cpu", n_envs=2)  # 200 per env
+    buffer = ReplayBuffer(400, obs_space, act_space, device=device, n_envs=2)  # 200 per env
     obs, act, next_obs, reward = _toy(240, seed=7)
     for i in range(0, 240, 2):
         buffer.add(
             obs[i : i + 2], next_obs[i : i + 2], act[i : i + 2], reward[i : i + 2], np.zeros(2), [{}, {}]
         )
-    trainer = EnsembleTrainer(_small(), loss="l2", seed=0)
+    trainer = EnsembleTrainer(_small(device=device), loss="l2", seed=0)
     info = trainer.fit_buffer(buffer, max_epochs=1)
     assert info["n_train"] + info["n_holdout"] == 240
+    assert np.isfinite(info["train_loss"]) and trainer.ensemble.device.type == device
     with pytest.raises(ValueError, match="optimize_memory_usage"):
         trainer.fit_buffer(ReplayBuffer(10, obs_space, act_space, device="cpu", optimize_memory_usage=True))
     with pytest.raises(ValueError, match="empty"):

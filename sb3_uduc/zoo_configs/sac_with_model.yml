@@ -6,8 +6,10 @@
 # * `UDUC/<Task>-v0` (no suffix) = the PAPER's settings (Table 4 + Table 5 regularization coefficients).
 #   These are what `SACWithModel("UDUC/<Task>-v0")` uses. They need a GPU: SAC with 2x1024 nets and 20
 #   updates per env step does ~6 gradient steps/s on 2 CPU cores (a 2e5-step walker run would take ~180 h).
-# * `UDUC/<Task>-v0@cpu` = CPU-SIZED entries that finish in minutes on 2 cores (2x256 nets, 1 SAC update per
-#   env step, shorter runs). Select them with `variant="cpu"` / `--variant cpu`.
+# * `UDUC/<Task>-v0@cpu` = CPU-SIZED entries: 2x256 nets, 10 SAC updates per env step (`gradient_steps: 10`),
+#   2e4 env steps for walker/humanoid (5e3 for the cart-pole). A 20k-step walker run takes tens of minutes on
+#   one core, not minutes (measured times: BENCHMARKS.md "Sample efficiency", its "wall min per seed" row).
+#   Select them with `variant="cpu"` / `--variant cpu`.
 # * Perturbed IDs (UDUC/WalkerWalk-damping5-v0, ...) use the entry of their nominal task.
 #
 # Table 4 -> SB3 mapping (see docs/learners.md "Zoo configs" for details):
