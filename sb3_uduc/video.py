@@ -12,7 +12,8 @@ CrossQWithModel, FastSAC, plain SB3 / sb3-contrib models: :func:`sb3_uduc.evalua
 
 Rendering is headless (dm_control through EGL, else OSMesa: :func:`sb3_uduc.envs.select_render_backend`); where
 no OpenGL backend works the command stops with one line (:class:`~sb3_uduc.envs.dmc.RenderError`). The cart-pole
-is a numpy drawing and renders everywhere. Writing needs the ``[video]`` extra (imageio, imageio-ffmpeg for MP4).
+is a numpy drawing and renders everywhere. GIFs are written by Pillow; MP4 needs the ``[video]`` extra (imageio,
+imageio-ffmpeg).
 """
 
 from __future__ import annotations
@@ -29,6 +30,7 @@ import numpy as np
 __all__ = [
     "VIDEO_SUFFIXES",
     "VideoError",
+    "default_label",
     "parse_size",
     "record_episodes",
     "record_video",
@@ -96,6 +98,22 @@ def tile_frames(frames: Sequence[np.ndarray], labels: Sequence[str] | None = Non
     return np.concatenate(tiles, axis=1)
 
 
+def default_label(env_id: str) -> str:
+    """A short tile label: ``"nominal"`` for a suite task's base ID, its parameters for a perturbed one.
+
+    :param env_id: e.g. ``"UDUC/WalkerStand-thigh0.6-v0"``
+    :return: e.g. ``"thigh 0.6"`` (``"nominal"``, or the ID itself for a non-suite ID)
+    """
+    from sb3_uduc.envs import format_value, is_uduc_id, parse_env_id
+
+    if not is_uduc_id(env_id):
+        return env_id
+    spec, params = parse_env_id(env_id)
+    if not params:
+        return "nominal"
+    return ", ".join(f"{spec.params[name].short} {format_value(value)}" for name, value in params.items())
+
+
 def _resize(frame: np.ndarray, size: tuple[int, int] | None) -> np.ndarray:
     if size is None or (frame.shape[1], frame.shape[0]) == size:
         return frame
@@ -121,12 +139,14 @@ def record_episodes(
     steps: int | None = None,
     seed: int = 0,
     size: tuple[int, int] | None = None,
+    every: int = 1,
     on_frame: Callable[[], None] | None = None,
 ) -> tuple[list[list[np.ndarray]], list[float], float]:
     """Play deterministic episodes of a policy on one env and render every step.
 
     Episode ``i`` starts from ``env.reset(seed=seed + i)`` and acts with ``model.predict(obs,
-    deterministic=True)``; its frames are the reset state and the state after each step.
+    deterministic=True)``; its frames are the reset state and the state after every ``every``-th step (and after
+    the last one).
 
     :param model: anything with SB3's ``predict`` (a loaded model)
     :param env_id: a suite ID or any gymnasium ID that supports ``render_mode="rgb_array"``
@@ -134,28 +154,28 @@ def record_episodes(
     :param steps: at most this many env steps per episode (``None``: until the episode ends)
     :param seed: seed of the first episode's reset
     :param size: ``(width, height)`` of the frames (``None``: the env's own size)
-    :param on_frame: called after each rendered frame (progress)
-    :return: ``(frames of each episode, return of each episode, the env's frames per second)``
+    :param every: render every ``every``-th step only (smaller files; the returns count every step)
+    :param on_frame: called after each env step (progress)
+    :return: ``(frames of each episode, return of each episode, the env's frames per second / every)``
     :raises RenderError: when the env cannot render (no OpenGL backend)
     """
     env = _make_render_env(env_id, size)
     try:
-        fps = float(env.metadata.get("render_fps") or 30)
+        fps = float(env.metadata.get("render_fps") or 30) / every
         all_frames: list[list[np.ndarray]] = []
         returns: list[float] = []
         for episode in range(episodes):
             obs, _ = env.reset(seed=seed + episode)
             frames = [_resize(np.asarray(env.render()), size)]
             total, t, done = 0.0, 0, False
-            if on_frame is not None:
-                on_frame()
             while not done and (steps is None or t < steps):
                 action, _ = model.predict(obs, deterministic=True)
                 obs, reward, terminated, truncated, _ = env.step(action)
                 total += float(reward)
                 t += 1
                 done = bool(terminated or truncated)
-                frames.append(_resize(np.asarray(env.render()), size))
+                if t % every == 0 or done or t == steps:
+                    frames.append(_resize(np.asarray(env.render()), size))
                 if on_frame is not None:
                     on_frame()
             all_frames.append(frames)
@@ -173,14 +193,35 @@ def _even(frame: np.ndarray) -> np.ndarray:
     return np.pad(frame, ((0, pad_h), (0, pad_w), (0, 0)))
 
 
-def write_video(frames: Sequence[np.ndarray], path: str | Path, fps: float) -> Path:
-    """Write RGB frames to an MP4 (H.264, imageio-ffmpeg) or an animated GIF (looping), by ``path``'s suffix.
+def _write_gif(frames: Sequence[np.ndarray], path: Path, fps: float, colors: int) -> None:
+    """An animated GIF through Pillow: one palette for all frames (from a sample of them), no dithering.
+
+    A shared palette and no dithering keep the LZW compression effective (dithering noise does not compress).
+    Pillow merges identical consecutive frames into one longer frame (the timing stays the same).
+    """
+    from PIL import Image
+
+    sample = frames[:: max(1, len(frames) // 8)][:8]
+    mosaic = Image.fromarray(np.concatenate(sample, axis=0))
+    palette = mosaic.quantize(colors=colors, method=Image.Quantize.MEDIANCUT, dither=Image.Dither.NONE)
+    images = [Image.fromarray(f).quantize(palette=palette, dither=Image.Dither.NONE) for f in frames]
+    images[0].save(
+        path, save_all=True, append_images=images[1:], duration=round(1000.0 / fps), loop=0, optimize=False
+    )
+
+
+def write_video(frames: Sequence[np.ndarray], path: str | Path, fps: float, *, colors: int = 128) -> Path:
+    """Write RGB frames to an MP4 (H.264 through imageio-ffmpeg) or a looping animated GIF, by ``path``'s suffix.
+
+    GIFs are written by Pillow (a dependency of matplotlib, so always installed); MP4 needs the ``[video]``
+    extra (imageio, imageio-ffmpeg).
 
     :param frames: ``uint8`` arrays ``(height, width, 3)`` of one size
     :param path: ``*.mp4`` or ``*.gif``; its folder is created
-    :param fps: frames per second
+    :param fps: frames per second (a GIF stores whole milliseconds per frame)
+    :param colors: GIF palette size, 2-256 (fewer: smaller files)
     :return: the path written
-    :raises VideoError: for another suffix, no frames, or when imageio (or imageio-ffmpeg for MP4) is missing
+    :raises VideoError: for another suffix, no frames, a bad palette size, or for MP4 without imageio-ffmpeg
     """
     path = Path(path)
     suffix = path.suffix.lower()
@@ -190,22 +231,22 @@ def write_video(frames: Sequence[np.ndarray], path: str | Path, fps: float) -> P
         )
     if not frames:
         raise VideoError("no frames to write")
-    try:
-        import imageio.v3 as iio
-    except ImportError as exc:
-        raise VideoError(f"writing {suffix} needs imageio: {_EXTRA_HINT}") from exc
+    if not 2 <= colors <= 256:
+        raise VideoError(f"--colors {colors}: a GIF palette has 2 to 256 colors")
     if suffix == ".mp4":
         try:
+            import imageio.v3 as iio
             import imageio_ffmpeg  # noqa: F401
         except ImportError as exc:
-            raise VideoError(f"writing .mp4 needs imageio-ffmpeg: {_EXTRA_HINT}; or write a .gif") from exc
+            raise VideoError(
+                f"writing .mp4 needs imageio and imageio-ffmpeg: {_EXTRA_HINT}; or write a .gif"
+            ) from exc
     path.parent.mkdir(parents=True, exist_ok=True)
-    stack = np.stack([_even(np.asarray(f, dtype=np.uint8)) for f in frames])
+    stack = [_even(np.asarray(f, dtype=np.uint8)) for f in frames]
     if suffix == ".gif":
-        # the pillow plugin: duration per frame in ms, loop=0 loops forever
-        iio.imwrite(path, stack, extension=".gif", duration=1000.0 / fps, loop=0)
+        _write_gif(stack, path, fps, colors)
     else:
-        iio.imwrite(path, stack, extension=".mp4", plugin="FFMPEG", fps=fps, macro_block_size=2)
+        iio.imwrite(path, np.stack(stack), extension=".mp4", plugin="FFMPEG", fps=fps, macro_block_size=2)
     return path
 
 
@@ -219,6 +260,8 @@ def record_video(
     seed: int = 0,
     fps: float | None = None,
     size: tuple[int, int] | None = None,
+    every: int = 1,
+    colors: int = 128,
     model_class: str = "auto",
     labels: Sequence[str] | None = None,
     progress: bool = True,
@@ -226,7 +269,7 @@ def record_video(
     """Record deterministic episodes of a saved model on one or more envs to a video file.
 
     With several envs every one plays the same episodes (same reset seeds); the frames are tiled side by side
-    (:func:`tile_frames`), labelled with the env IDs, and an episode that ends early holds its last frame
+    (:func:`tile_frames`), labelled with their perturbations (:func:`default_label`), and an episode that ends early holds its last frame
     until the longest one ends.
 
     :param model_path: a saved model ``.zip`` of any of the project's learners or of SB3 / sb3-contrib
@@ -235,10 +278,13 @@ def record_video(
     :param episodes: episodes per env
     :param steps: at most this many env steps per episode (``None``: whole episodes)
     :param seed: reset seed of the first episode (episode ``i``: ``seed + i``)
-    :param fps: frames per second of the video (``None``: the env's real time, its ``render_fps``)
+    :param fps: frames per second of the video (``None``: the env's real time, its ``render_fps`` / ``every``)
     :param size: ``(width, height)`` of each tile (``None``: the env's own render size)
+    :param every: keep every ``every``-th step's frame only (smaller files, same real-time speed by default)
+    :param colors: GIF palette size (:func:`write_video`)
     :param model_class: ``"auto"`` (read from the zip) or ``"module:Class"``
-    :param labels: the tiles' labels (``None``: the env IDs when there are several envs, none for one)
+    :param labels: the tiles' labels (``None``: :func:`default_label` of each env when there are several, none
+        for one)
     :param progress: show a rich progress bar
     :return: ``{"path", "frames", "fps", "size" (width, height of the video), "returns" (env ID -> returns)}``
     :raises VideoError: for bad arguments or a missing optional dependency
@@ -260,6 +306,10 @@ def record_video(
         raise VideoError(f"--episodes {episodes}: must be at least 1")
     if steps is not None and steps < 1:
         raise VideoError(f"--steps {steps}: must be at least 1")
+    if not 2 <= colors <= 256:
+        raise VideoError(f"--colors {colors}: a GIF palette has 2 to 256 colors")
+    if every < 1:
+        raise VideoError(f"--every {every}: must be at least 1")
     if fps is not None and fps <= 0:
         raise VideoError(f"--fps {fps}: must be positive")
     if not Path(model_path).is_file():
@@ -279,9 +329,7 @@ def record_video(
         transient=True,
     ) as bar:
         for env_id in env_ids:
-            task = bar.add_task(
-                f"rendering {env_id}", total=None if steps is None else episodes * (steps + 1)
-            )
+            task = bar.add_task(f"playing {env_id}", total=None if steps is None else episodes * steps)
             frames, rets, rate = record_episodes(
                 model,
                 env_id,
@@ -289,13 +337,14 @@ def record_video(
                 steps=steps,
                 seed=seed,
                 size=size,
+                every=every,
                 on_frame=functools.partial(bar.advance, task),
             )
             recorded.append(frames)
             returns[env_id] = rets
             env_fps = rate if env_fps is None else env_fps
     if labels is None and len(env_ids) > 1:
-        labels = list(env_ids)
+        labels = [default_label(env_id) for env_id in env_ids]
     video: list[np.ndarray] = []
     for episode in range(episodes):
         length = max(len(per_env[episode]) for per_env in recorded)
@@ -303,7 +352,7 @@ def record_video(
             tiles = [per_env[episode][min(t, len(per_env[episode]) - 1)] for per_env in recorded]
             video.append(tile_frames(tiles, labels) if len(tiles) > 1 or labels else tiles[0])
     rate = float(fps if fps is not None else env_fps or 30)
-    write_video(video, out, rate)
+    write_video(video, out, rate, colors=colors)
     return {
         "path": out,
         "frames": len(video),
@@ -323,7 +372,7 @@ def build_parser() -> argparse.ArgumentParser:
         description=(
             "Record deterministic episodes of a saved model to an MP4 or GIF, headless (EGL, else OSMesa). "
             "Several --env IDs play the same policy on each and tile the frames side by side, labelled. "
-            f"Needs the [video] extra: {_EXTRA_HINT}."
+            f"GIFs need only Pillow; MP4 needs the [video] extra: {_EXTRA_HINT}."
         ),
     )
     p.add_argument(
@@ -351,6 +400,16 @@ def build_parser() -> argparse.ArgumentParser:
     p.add_argument("--fps", type=float, default=None, help="frames per second (default: the env's real time)")
     p.add_argument(
         "--size", default=None, metavar="WxH", help="size of each tile, e.g. 320x240 (default: the env's)"
+    )
+    p.add_argument(
+        "--every",
+        type=int,
+        default=1,
+        metavar="N",
+        help="keep every Nth step's frame (smaller GIFs; the default fps stays real time) (default: 1)",
+    )
+    p.add_argument(
+        "--colors", type=int, default=128, help="GIF palette size, 2-256; fewer: smaller files (default: 128)"
     )
     p.add_argument(
         "--model-class", default="auto", help="'auto' (read from the zip, the default) or module:Class"
@@ -395,6 +454,8 @@ def main(argv: Sequence[str] | None = None) -> int:
             seed=args.seed,
             fps=args.fps,
             size=size,
+            every=args.every,
+            colors=args.colors,
             model_class=args.model_class,
             progress=not args.no_progress,
         )

@@ -397,8 +397,59 @@ def test_imports_of_skipped_and_slow_blocks_resolve(
     _assert_ran(fast_results, block)
 
 
+def quick_start() -> tuple[Block, list[str]]:
+    """The README's Quick start block and the lines the README says it printed.
+
+    :return: the block (marked slow) and the ``text`` block after it, one printed line each
+    """
+    blocks = parse_blocks(REPO / "README.md")
+    i = next(i for i, b in enumerate(blocks) if b.lang == "python" and "model.learn(2_000)" in b.code)
+    printed = next(b for b in blocks[i + 1 :] if b.lang == "text")
+    return blocks[i], printed.code.splitlines()
+
+
+_QUICK_START, _QUICK_START_PRINTED = quick_start()
+_RESULT_LINE = re.compile(r"^(UDUC/\S+): (\d+) \+- (\d+)$")
+
+
+def _results(lines: list[str]) -> dict[str, tuple[int, int]]:
+    return {m[1]: (int(m[2]), int(m[3])) for m in map(_RESULT_LINE.match, lines) if m}
+
+
+def test_the_quick_start_evaluation_is_seeded(tmp_path: Path) -> None:
+    """The Quick start without its training: two runs print the same numbers (its evaluation envs are seeded)."""
+    short = _QUICK_START.code.replace("model.learn(2_000)", "model.learn(10)")
+    assert short != _QUICK_START.code and "env.reset(seed=" in short
+    page = REPO / "README.md"
+    blocks = [Block(page, -1, "python", short, ""), Block(page, -2, "python", short, "")]
+    results = run_blocks(blocks, BLOCK_LIMIT_S, tmp_path)
+    first, second = (results[b.where] for b in blocks)
+    assert first["ok"] and second["ok"], first["error"] + second["error"]
+    printed = _results(first["stdout"].splitlines())
+    assert len(printed) == 3 and printed == _results(second["stdout"].splitlines())
+    assert set(printed) == set(_results(_QUICK_START_PRINTED))  # the same three tasks as the README shows
+
+
 @pytest.mark.slow
-@pytest.mark.parametrize("block", SLOW_BLOCKS, ids=[b.where for b in SLOW_BLOCKS])
+def test_the_quick_start_prints_what_the_readme_says(tmp_path: Path) -> None:
+    """The README's Quick start, run: its mean returns are those the README shows (within 5 of 100, for
+    floating-point differences between CPUs; on the machine that wrote the README they are equal)."""
+    row = run_blocks([_QUICK_START], SLOW_LIMIT_S, tmp_path)[_QUICK_START.where]
+    assert row["ok"], row["error"]
+    got, expected = _results(row["stdout"].splitlines()), _results(_QUICK_START_PRINTED)
+    assert len(expected) == 3 and set(got) == set(expected), (got, expected)
+    for env_id, (mean, _) in expected.items():
+        assert abs(got[env_id][0] - mean) <= 5, (
+            f"{env_id}: printed {got[env_id]}, the README says {expected[env_id]}"
+        )
+
+
+#: The slow blocks run by :func:`test_slow_python_block_runs` (the Quick start has its own test, above).
+OTHER_SLOW_BLOCKS = [b for b in SLOW_BLOCKS if b.where != _QUICK_START.where]
+
+
+@pytest.mark.slow
+@pytest.mark.parametrize("block", OTHER_SLOW_BLOCKS, ids=[b.where for b in OTHER_SLOW_BLOCKS])
 def test_slow_python_block_runs(block: Block, tmp_path: Path) -> None:
     _assert_ran(run_blocks([block], SLOW_LIMIT_S, tmp_path), block)
 

@@ -11,9 +11,6 @@ import pytest
 from sb3_uduc.video import VideoError, main, parse_size, record_video, tile_frames, write_video
 
 CARTPOLE = "UDUC/CartpoleBalance-v0"
-needs_imageio = pytest.mark.skipif(
-    importlib.util.find_spec("imageio") is None, reason="imageio is not installed (the [video] extra)"
-)
 needs_ffmpeg = pytest.mark.skipif(
     importlib.util.find_spec("imageio") is None or importlib.util.find_spec("imageio_ffmpeg") is None,
     reason="imageio-ffmpeg is not installed (the [video] extra)",
@@ -79,12 +76,12 @@ def cartpole_zip(tmp_path_factory) -> Path:
 
 
 def _gif_frames(path: Path) -> np.ndarray:
-    import imageio.v3 as iio
+    from PIL import Image, ImageSequence
 
-    return iio.imread(path, index=None)
+    with Image.open(path) as image:
+        return np.stack([np.asarray(frame.convert("RGB")) for frame in ImageSequence.Iterator(image)])
 
 
-@needs_imageio
 def test_record_gif_of_an_untrained_model_has_the_frames_and_size(cartpole_zip, tmp_path):
     out = tmp_path / "cartpole.gif"
     result = record_video(cartpole_zip, [CARTPOLE], out, steps=4, size=(120, 80), progress=False)
@@ -95,13 +92,30 @@ def test_record_gif_of_an_untrained_model_has_the_frames_and_size(cartpole_zip, 
     assert frames.shape[0] == 5 and frames.shape[1:3] == (80, 120)
 
 
-@needs_imageio
 def test_side_by_side_tiles_one_tile_per_env(cartpole_zip, tmp_path):
     out = tmp_path / "tiles.gif"
     envs = [CARTPOLE, "UDUC/CartpoleBalance-length2-v0", "UDUC/CartpoleBalance-mass2-v0"]
     result = record_video(cartpole_zip, envs, out, steps=4, size=(100, 60), fps=10, progress=False)
     assert result["size"] == (300, 60) and result["frames"] == 5 and set(result["returns"]) == set(envs)
     assert _gif_frames(out).shape[1:3] == (60, 300)
+
+
+def test_every_keeps_every_nth_frame_and_the_last_one(cartpole_zip, tmp_path):
+    result = record_video(
+        cartpole_zip, [CARTPOLE], tmp_path / "e.gif", steps=5, every=2, size=(64, 48), progress=False
+    )
+    assert result["frames"] == 4 and result["fps"] == 25  # steps 0, 2, 4, 5; real time: 50 fps / 2
+    assert _gif_frames(tmp_path / "e.gif").shape[0] == 4
+
+
+def test_write_gif_frames_and_colors(tmp_path):
+    rng = np.random.default_rng(0)
+    frames = [rng.integers(0, 256, (30, 40, 3), dtype=np.uint8) for _ in range(3)]
+    write_video(frames, tmp_path / "r.gif", 10, colors=16)
+    read = _gif_frames(tmp_path / "r.gif")
+    assert read.shape == (3, 30, 40, 3) and len(np.unique(read.reshape(-1, 3), axis=0)) <= 16
+    with pytest.raises(VideoError, match="2 to 256 colors"):
+        write_video(frames, tmp_path / "r.gif", 10, colors=1)
 
 
 @needs_ffmpeg
@@ -132,7 +146,6 @@ def test_command_errors_are_one_line_with_the_choices(cartpole_zip, tmp_path, ca
     assert err.count("\n") == 1 and "was not trained on UDUC/WalkerStand-v0" in err
 
 
-@needs_imageio
 def test_walker_renders_headless_or_skips(tmp_path):
     """A dm_control task through EGL / OSMesa (skipped where neither works)."""
     from stable_baselines3 import SAC
