@@ -185,7 +185,7 @@ def test_the_dispatcher_lists_and_runs_the_command(capsys):
 
 def test_no_render_backend_is_one_line(cartpole_zip, tmp_path, monkeypatch, capsys):
     """Where no OpenGL backend works, the env's RenderError ends the command with one line and exit code 2."""
-    import sb3_uduc.video as video
+    import sb3_uduc.video.recording as recording
     from sb3_uduc.envs import make_env
     from sb3_uduc.envs.dmc import RenderError
 
@@ -203,7 +203,7 @@ def test_no_render_backend_is_one_line(cartpole_zip, tmp_path, monkeypatch, caps
         def close(self):
             self.env.close()
 
-    monkeypatch.setattr(video, "_make_render_env", NoGL)
+    monkeypatch.setattr(recording, "_make_render_env", NoGL)
     assert main(["--model", str(cartpole_zip), "--env", CARTPOLE, "--out", str(tmp_path / "x.gif")]) == 2
     err = capsys.readouterr().err
     assert err == "error: MuJoCo rendering failed (no EGL, no OSMesa)\n"
