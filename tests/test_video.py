@@ -208,3 +208,19 @@ def test_no_render_backend_is_one_line(cartpole_zip, tmp_path, monkeypatch, caps
     err = capsys.readouterr().err
     assert err == "error: MuJoCo rendering failed (no EGL, no OSMesa)\n"
     assert not (tmp_path / "x.gif").exists()
+
+
+def test_mp4_without_imageio_ffmpeg_fails_before_rendering(cartpole_zip, tmp_path, monkeypatch, capsys):
+    import sys
+
+    import sb3_uduc.video.recording as recording
+
+    monkeypatch.setitem(sys.modules, "imageio_ffmpeg", None)  # import raises ImportError
+
+    def never(*args, **kwargs):
+        raise AssertionError("rendered before checking the writer")
+
+    monkeypatch.setattr(recording, "record_episodes", never)
+    assert main(["--model", str(cartpole_zip), "--env", CARTPOLE, "--out", str(tmp_path / "x.mp4")]) == 2
+    err = capsys.readouterr().err
+    assert err.count("\n") == 1 and 'pip install -e ".[video]"' in err and "or write a .gif" in err

@@ -133,6 +133,28 @@ def _write_gif(frames: Sequence[np.ndarray], path: Path, fps: float, colors: int
     )
 
 
+def check_writable(path: str | Path) -> None:
+    """Check, before any rendering, that :func:`write_video` can write this file type here.
+
+    :param path: the output file
+    :raises VideoError: for a suffix other than ``.mp4`` / ``.gif``, or ``.mp4`` without imageio / imageio-ffmpeg
+    """
+    path = Path(path)
+    suffix = path.suffix.lower()
+    if suffix not in VIDEO_SUFFIXES:
+        raise VideoError(
+            f"--out {path}: unknown video type {path.suffix!r}; valid choices: {', '.join(VIDEO_SUFFIXES)}"
+        )
+    if suffix == ".mp4":
+        try:
+            import imageio.v3  # noqa: F401
+            import imageio_ffmpeg  # noqa: F401
+        except ImportError as exc:
+            raise VideoError(
+                f"--out {path}: writing .mp4 needs imageio and imageio-ffmpeg: {EXTRA_HINT}; or write a .gif"
+            ) from exc
+
+
 def write_video(frames: Sequence[np.ndarray], path: str | Path, fps: float, *, colors: int = 128) -> Path:
     """Write RGB frames to an MP4 (H.264 through imageio-ffmpeg) or a looping animated GIF, by ``path``'s suffix.
 
@@ -147,27 +169,18 @@ def write_video(frames: Sequence[np.ndarray], path: str | Path, fps: float, *, c
     :raises VideoError: for another suffix, no frames, a bad palette size, or for MP4 without imageio-ffmpeg
     """
     path = Path(path)
-    suffix = path.suffix.lower()
-    if suffix not in VIDEO_SUFFIXES:
-        raise VideoError(
-            f"--out {path}: unknown video type {path.suffix!r}; valid choices: {', '.join(VIDEO_SUFFIXES)}"
-        )
+    check_writable(path)
     if not frames:
         raise VideoError("no frames to write")
     if not 2 <= colors <= 256:
         raise VideoError(f"--colors {colors}: a GIF palette has 2 to 256 colors")
-    if suffix == ".mp4":
-        try:
-            import imageio.v3 as iio
-            import imageio_ffmpeg  # noqa: F401
-        except ImportError as exc:
-            raise VideoError(
-                f"writing .mp4 needs imageio and imageio-ffmpeg: {EXTRA_HINT}; or write a .gif"
-            ) from exc
+    suffix = path.suffix.lower()
     path.parent.mkdir(parents=True, exist_ok=True)
     stack = [_even(np.asarray(f, dtype=np.uint8)) for f in frames]
     if suffix == ".gif":
         _write_gif(stack, path, fps, colors)
     else:
+        import imageio.v3 as iio
+
         iio.imwrite(path, np.stack(stack), extension=".mp4", plugin="FFMPEG", fps=fps, macro_block_size=2)
     return path

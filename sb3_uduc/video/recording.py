@@ -10,8 +10,8 @@ from typing import Any
 import numpy as np
 
 from sb3_uduc.video.frames import (
-    VIDEO_SUFFIXES,
     VideoError,
+    check_writable,
     default_label,
     resize_frame,
     tile_frames,
@@ -41,7 +41,7 @@ def record_episodes(
     every: int = 1,
     on_frame: Callable[[], None] | None = None,
 ) -> tuple[list[list[np.ndarray]], list[float], float]:
-    """Play deterministic episodes of a policy on one env and render every step.
+    """Play deterministic episodes of a policy on one env and render them.
 
     Episode ``i`` starts from ``env.reset(seed=seed + i)`` and acts with ``model.predict(obs,
     deterministic=True)``; its frames are the reset state and the state after every ``every``-th step (and after
@@ -103,8 +103,8 @@ def record_video(
     """Record deterministic episodes of a saved model on one or more envs to a video file.
 
     With several envs every one plays the same episodes (same reset seeds); the frames are tiled side by side
-    (:func:`tile_frames`), labelled with their perturbations (:func:`default_label`), and an episode that ends early holds its last frame
-    until the longest one ends.
+    (:func:`tile_frames`), labelled with their perturbations (:func:`default_label`), and an episode that ends
+    early holds its last frame until the longest one ends.
 
     :param model_path: a saved model ``.zip`` of any of the project's learners or of SB3 / sb3-contrib
     :param env_ids: the envs to play on; their spaces must be those the model was trained on
@@ -129,11 +129,10 @@ def record_video(
 
     from sb3_uduc.evaluation.saved_models import check_model_env, load_model
 
+    if not Path(model_path).is_file():
+        raise VideoError(f"--model {model_path}: no such file")
     out = Path(out)
-    if out.suffix.lower() not in VIDEO_SUFFIXES:
-        raise VideoError(
-            f"--out {out}: unknown video type {out.suffix!r}; valid choices: {', '.join(VIDEO_SUFFIXES)}"
-        )
+    check_writable(out)
     if not env_ids:
         raise VideoError("no env IDs given")
     if episodes < 1:
@@ -146,8 +145,6 @@ def record_video(
         raise VideoError(f"--every {every}: must be at least 1")
     if fps is not None and fps <= 0:
         raise VideoError(f"--fps {fps}: must be positive")
-    if not Path(model_path).is_file():
-        raise VideoError(f"--model {model_path}: no such file")
     for env_id in env_ids:
         check_model_env(model_path, env_id)
     model = load_model(model_class, model_path)
