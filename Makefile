@@ -9,7 +9,7 @@ export MUJOCO_GL ?= egl
 # Empty (the default): torch comes from pip's configured indexes like every other package.
 TORCH_INDEX_URL ?=
 
-.PHONY: install test test-slow test-ray test-gpu lint format type eval results bench cartpole cartpole-regime clean
+.PHONY: install test test-slow test-ray test-stats test-gpu lint format type eval results bench cartpole cartpole-regime clean
 
 # `make eval` options (empty = the CLI's default sweep: walker_stand, nll uduc sac, the CPU zoo entry, 4 parameters
 # x 10 values x 10 episodes; about 50 min on 2 idle cores, 2.5 h on a host with 4x slower GEMM, from its cells'
@@ -53,6 +53,12 @@ test-ray:
 	$(PIP) install -e ".[ray]" -c constraints.txt
 	$(PY) -c "import ray"  # the test below would only be skipped without it
 	$(PY) -m pytest tests/test_sweep.py -k ray -q -rs --timeout=900
+
+# The rliable aggregate of the sweep (the [stats] extra; its tests are skipped without it).
+test-stats:
+	$(PIP) install -e ".[stats]" -c constraints.txt
+	$(PY) -c "import rliable.library"  # the tests below would only be skipped without it
+	$(PY) -m pytest tests/test_rliable_stats.py -q -rs --timeout=900
 
 # The device-parametrized tests (networks, ensembles, buffers, the fast SAC update; tests/conftest.py) on CUDA
 # only; stops with one line where torch sees no CUDA device. Needs a CUDA build of torch (docs/install.md).

@@ -26,6 +26,9 @@ Files written into the results folder:
   (``train_eval_freq > 0``): return vs env steps, median and IQR over seeds (the paper's Fig. 4);
 * ``curves.png`` -- testing curves (the paper's Fig. 5: median and 25-75% band, dashed nominal line,
   Robust-AUC in the legend, algorithms that did not learn the nominal task drawn dotted / dashed);
+* ``rliable.csv`` / ``performance_profile.png`` -- with the ``[stats]`` extra (rliable): IQM, median and mean of
+  the per-seed Robust-AUC over the parameters with stratified-bootstrap intervals, the probability of
+  improvement of each pair above, and the performance profile (:mod:`~sb3_uduc.evaluation.rliable_stats`);
 * ``robust_auc.md`` -- the Robust-AUC and paired-difference tables in Markdown, with their footnotes (and
   the DR training ranges when the sweep has DR learners; ``curves.png`` shades them).
 """
@@ -178,6 +181,7 @@ def write_report(report: Report, out: str | Path) -> list[Path]:
                 train_ranges=c.dr_ranges,
             )
         )
+    written += _rliable_files(report, out)
     if report.curves:
         written.append(
             plot_training_curves(
@@ -191,6 +195,23 @@ def write_report(report: Report, out: str | Path) -> list[Path]:
             )
         )
     return written
+
+
+def _rliable_files(report: Report, out: Path) -> list[Path]:
+    """``rliable.csv`` and ``performance_profile.png`` when the ``[stats]`` extra is installed (else none)."""
+    from sb3_uduc.evaluation.rliable_stats import rliable_available, write_rliable
+
+    if not report.seed_auc or not rliable_available():
+        return []
+    c = report.context
+    algos = [a for a in c.algos if any(r["algo"] == a for r in report.seed_auc)]
+    pairs = [(a, c.baseline_of(a)) for a in algos if c.baseline_of(a) != a and c.baseline_of(a) in algos]
+    pairs += [p for p in c.pairs if p not in pairs and p[0] in algos and p[1] in algos]
+    import warnings
+
+    with warnings.catch_warnings():
+        warnings.simplefilter("ignore", FutureWarning)  # arch's RandomState deprecation, inside rliable
+        return write_rliable(report.seed_auc, out, algos, pairs, labels=c.labels, seed=c.bootstrap_seed)
 
 
 def report_folder(
