@@ -48,7 +48,7 @@ CURVE_FIELDS = ("algo", "timesteps", "n_seeds", "median", "q25", "q75")
 
 _AUC_LIKE = {
     "robust_auc", "robust_auc_alt", "seed_median", "seed_q25", "seed_q75", "seed_mean", "seed_std", "seed_min",
-    "seed_max", "diff_mean", "diff_min", "diff_max", "ci_lo", "ci_hi",
+    "seed_max", "diff_mean", "diff_min", "diff_max", "ci_lo", "ci_hi", "rel_diff_mean", "rel_ci_lo", "rel_ci_hi",
 }  # fmt: skip
 _SHORT_G = {"value", "value_lo", "value_hi", "alt_quantile", "confidence", "threshold"}
 

@@ -28,6 +28,9 @@ class UnknownPresetError(KeyError):
 #:   entry (``UDUC/WalkerStand-v0@cpu``, 2e4 steps), all four parameters x 10 values x 10 episodes;
 #: * ``study`` -- the CPU reproduction of the paper's Fig. 5: nll l2 fdiv uduc sac, 3 seeds, the same entry and
 #:   grid, nominal threshold 600, the 10%-quantile Robust-AUC as the alternative reading;
+#: * ``study-v2`` / ``study-v2-walk`` -- the paper's question at matched nominal skill (RESULTS.md, pre-registered):
+#:   walker_stand nll l2 fdiv uduc sac / walker_walk nll uduc sac, 5 seeds, Table 1's 20 values, 10 episodes,
+#:   the CPU entry (its tuned coefficients), nominal thresholds 600 / 500, the 10%-quantile reading;
 #: * ``paper`` -- the paper's protocol (Table 1 grid of 20 values, 100 episodes, 5 seeds, Table 4
 #:   hyperparameters, 2e5 steps): for a GPU or a cluster;
 #: * ``dr`` -- domain randomization beside the single-environment learners: sac sac-dr nll nll-dr uduc
@@ -79,6 +82,30 @@ PRESETS: dict[str, dict[str, Any]] = {
         "nominal_threshold": 600.0,
         "alt_quantile": 0.1,
     },
+    "study-v2": {
+        "task": "walker_stand",
+        "algos": ("nll", "l2", "fdiv", "uduc", "sac"),
+        "seeds": (0, 1, 2, 3, 4),
+        "episodes": 10,
+        "grid_points": 20,
+        "zoo_variant": "cpu",
+        "train_eval_freq": 2000,
+        "train_eval_episodes": 10,
+        "nominal_threshold": 600.0,
+        "alt_quantile": 0.1,
+    },
+    "study-v2-walk": {
+        "task": "walker_walk",
+        "algos": ("nll", "uduc", "sac"),
+        "seeds": (0, 1, 2, 3, 4),
+        "episodes": 10,
+        "grid_points": 20,
+        "zoo_variant": "cpu",
+        "train_eval_freq": 2000,
+        "train_eval_episodes": 10,
+        "nominal_threshold": 500.0,
+        "alt_quantile": 0.1,
+    },
     "dr": {
         "task": "walker_stand",
         "algos": ("sac", "sac-dr", "nll", "nll-dr", "uduc", "uduc-dr"),
@@ -111,6 +138,14 @@ PRESET_ESTIMATES: dict[str, str] = {
         "about 5 h on 2 idle cores of a host like the 2026-12-15 one, about 16 h where GEMM is 4x slower "
         "(estimate from the measured cells: 12 SACWithModel cells of ~40 min of one core, 2.2-2.6 h on the "
         "slow host, 3 SAC cells of 7-13 min, 600 evaluation cells of 8-21 s; resumable across sessions)"
+    ),
+    "study-v2": (
+        "about 12-14 h on 2 idle cores (estimate from the study's cell times: 20 SACWithModel cells of ~45 min of "
+        "one core, 5 SAC cells, 2000 evaluation cells of 10-20 s); resumable across sessions"
+    ),
+    "study-v2-walk": (
+        "about 6-7 h on 2 idle cores (estimate: 10 SACWithModel cells of ~45 min of one core, 5 SAC cells, 1200 "
+        "evaluation cells of 10-20 s); resumable across sessions"
     ),
     "dr": (
         "about 5 h on 2 idle cores of a host like the 2026-12-15 one, about 16 h where GEMM is 4x slower "

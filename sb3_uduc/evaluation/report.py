@@ -20,6 +20,9 @@ Files written into the results folder:
   percentile-bootstrap interval over seeds; also the pairs of
   :data:`~sb3_uduc.evaluation.report_context.EXTRA_PAIRS` that the sweep has (``uduc - l2``, ``uduc - fdiv``,
   and with domain-randomization learners ``uduc-dr - nll-dr``, ``uduc - sac-dr``, ...);
+* ``paired_standing.csv`` -- with a nominal threshold: the pairs of ``paired.csv`` on the seeds where both
+  policies learned the nominal task, raw and relative to each policy's own nominal return, with the plain
+  answer (:mod:`~sb3_uduc.evaluation.standing`);
 * ``nominal.csv`` -- per training cell: nominal return (``nominal_episodes`` deterministic episodes on the
   training env after training) and whether it is below the threshold;
 * ``training_curves.csv`` / ``training_curves.png`` -- when the training cells recorded curves
@@ -62,6 +65,7 @@ from sb3_uduc.evaluation.csv_format import (
 from sb3_uduc.evaluation.paired import paired_differences
 from sb3_uduc.evaluation.report_context import ReportContext, context_from_rows
 from sb3_uduc.evaluation.report_tables import markdown_report
+from sb3_uduc.evaluation.standing import STANDING_FIELDS, standing_paired
 
 __all__ = ["Report", "compute_report", "report_folder", "write_report"]
 
@@ -80,6 +84,8 @@ class Report:
     :param nominal: per training cell
     :param nominal_algo: per algorithm
     :param curves: training curves per ``(algo, env steps)``
+    :param standing: per ``(algo, baseline, param)`` of the pairs above, on the seeds where both policies stand
+        (:func:`~sb3_uduc.evaluation.standing.standing_paired`; only with a nominal threshold)
     """
 
     context: ReportContext
@@ -90,6 +96,7 @@ class Report:
     nominal: list[dict[str, Any]] = field(default_factory=list)
     nominal_algo: dict[str, dict[str, Any]] = field(default_factory=dict)
     curves: list[dict[str, Any]] = field(default_factory=list)
+    standing: list[dict[str, Any]] = field(default_factory=list)
 
 
 def compute_report(rows: Iterable[Mapping[str, Any]], context: ReportContext) -> Report:
@@ -127,8 +134,15 @@ def compute_report(rows: Iterable[Mapping[str, Any]], context: ReportContext) ->
             paired += paired_differences(
                 seed_auc, baseline, c.n_resamples, c.bootstrap_seed, param_order=c.params, algos=[algo]
             )
+    standing = []
+    if c.threshold is not None:
+        pairs = list(dict.fromkeys((r["algo"], r["baseline"]) for r in paired))
+        standing = standing_paired(
+            seed_auc, nominal, pairs, c.threshold, max_reward, c.n_resamples, c.bootstrap_seed, c.params
+        )
     return Report(
         context=c,
+        standing=standing,
         summary=summarize(evals, c.algos, c.params),
         auc=robust_auc_table(evals, max_reward, c.grid, c.algos, c.params, c.alt_quantile, by_algo),
         seed_auc=seed_auc,
@@ -161,6 +175,8 @@ def write_report(report: Report, out: str | Path) -> list[Path]:
     }
     if report.curves:
         texts["training_curves.csv"] = format_csv(report.curves, CURVE_FIELDS)
+    if report.standing:
+        texts["paired_standing.csv"] = format_csv(report.standing, STANDING_FIELDS)
     written = []
     for name, text in texts.items():
         atomic_write_text(out / name, text)
