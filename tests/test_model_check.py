@@ -270,3 +270,34 @@ def test_tune_reg_screen_only_writes_its_decision(tmp_path) -> None:
     assert {s["verdict"] for s in record["screen"]} <= {"inert", "candidate", "degrades", "diverged"}
     assert record["rl"] == [] and record["screen_only"]
     assert [s["setting"] for s in summarize(read_rows(out / "rows.jsonl"))] == ["nll", "fdiv:0.1", "fdiv:1"]
+
+
+def test_confirm_leaves_cells_another_process_runs_and_takes_over_dead_claims(tmp_path) -> None:
+    import subprocess
+    import sys
+
+    other = subprocess.Popen([sys.executable, "-c", "import time; time.sleep(60)"])
+    dead = subprocess.Popen([sys.executable, "-c", "pass"])
+    dead.wait()
+    try:
+        claims = tmp_path / "claims"
+        claims.mkdir()
+        (claims / "nll-seed0.claim").write_text(str(other.pid))  # a live process runs nll seed 0
+        (claims / "uduc_1-seed1.claim").write_text(str(dead.pid))  # a stale claim
+        calls: list[tuple[str, int]] = []
+
+        def fake(setting, env_id, seed, timesteps, episodes, variant, models):
+            calls.append((setting.key, seed))
+            if len(calls) == 3:  # meanwhile the other process finishes its cell
+                with (tmp_path / "rl_cells.jsonl").open("a") as f:
+                    f.write(json.dumps({"setting": "nll", "seed": 0, "nominal_median": 500.0}) + "\n")
+            return {"setting": setting.key, "seed": seed, "nominal_median": 600.0}
+
+        results, chosen = confirm(
+            [LossSetting("uduc", 1.0)], "UDUC/WalkerStand-v0", [0, 1], tmp_path, train_cell=fake, poll_s=0.01
+        )
+    finally:
+        other.kill()
+    assert ("nll", 0) not in calls and sorted(calls) == [("nll", 1), ("uduc:1", 0), ("uduc:1", 1)]
+    assert results[0].baseline_returns == {0: 500.0, 1: 600.0} and chosen == LossSetting("uduc", 1.0)
+    assert [p.name for p in (tmp_path / "claims").glob("*.claim")] == ["nll-seed0.claim"]  # ours are released

@@ -217,8 +217,12 @@ def confirm(
     confidence: float = 0.95,
     on_cell: Callable[[dict[str, Any]], None] | None = None,
     train_cell: Callable[..., dict[str, Any]] | None = None,
+    poll_s: float = 30.0,
 ) -> tuple[list[RLResult], LossSetting | None]:
     """Train the candidates (largest coefficient first) and MBPO on matched seeds until one is accepted.
+
+    Several processes may run it on the same ``out`` (e.g. one per core): each cell is claimed by one
+    (``claims/``), and a process whose remaining cells are all claimed waits for them.
 
     :param candidates: the screen's candidates
     :param env_id: the nominal task
@@ -230,6 +234,7 @@ def confirm(
     :param confidence: of the bootstrap interval
     :param on_cell: called with each new cell's row
     :param train_cell: the training function (tests pass a cheap one); default: a real training run
+    :param poll_s: how often to look whether cells that other processes run have finished
     :return: ``(one result per candidate tried, the chosen setting or None)``
     """
     from sb3_uduc.evaluation.paired import bootstrap_mean_ci
@@ -243,26 +248,25 @@ def confirm(
     train = train_cell or _train_cell
     host = host_record()
 
-    def cell(setting: LossSetting, seed: int) -> float:
-        done = rl_cells(path)
-        if (setting.key, seed) not in done:
-            row = train(setting, env_id, seed, timesteps, episodes, variant, models)
-            row = {**row, **{k: v for k, v in host.items() if k != "versions"}, "timesteps": int(timesteps)}
-            with path.open("a", encoding="utf-8") as f:
-                f.write(json.dumps(row) + "\n")
-                f.flush()
-                os.fsync(f.fileno())
-            done[(setting.key, seed)] = row
-            if on_cell is not None:
-                on_cell(row)
-        return float(done[(setting.key, seed)]["nominal_median"])
+    def run(setting: LossSetting, seed: int) -> None:
+        row = train(setting, env_id, seed, timesteps, episodes, variant, models)
+        row = {**row, **{k: v for k, v in host.items() if k != "versions"}, "timesteps": int(timesteps)}
+        with path.open("a", encoding="utf-8") as f:
+            f.write(json.dumps(row) + "\n")
+            f.flush()
+            os.fsync(f.fileno())
+        if on_cell is not None:
+            on_cell(row)
 
     results: list[RLResult] = []
     for setting in sorted(candidates, key=lambda s: -s.reg_coef):
+        needed = [(s, seed) for seed in seeds for s in (setting.baseline, setting)]
+        _run_cells(needed, path, out / "claims", run, poll_s)
+        done = rl_cells(path)
         res = RLResult(setting.key)
         for seed in seeds:
-            res.baseline_returns[seed] = cell(setting.baseline, seed)
-            res.returns[seed] = cell(setting, seed)
+            res.baseline_returns[seed] = float(done[(setting.baseline.key, seed)]["nominal_median"])
+            res.returns[seed] = float(done[(setting.key, seed)]["nominal_median"])
         res.diffs = [res.returns[s] - res.baseline_returns[s] for s in seeds]
         res.interval = bootstrap_mean_ci(res.diffs, confidence=confidence)
         res.accepted = res.interval[1] >= 0.0
@@ -270,6 +274,65 @@ def confirm(
         if res.accepted:
             return results, setting
     return results, None
+
+
+def _alive(pid: int) -> bool:
+    try:
+        os.kill(pid, 0)
+    except ProcessLookupError:
+        return False
+    except PermissionError:
+        return True
+    return True
+
+
+def _claim(claims: Path, name: str) -> bool:
+    """Take the cell ``name`` for this process (a file holding our pid); a dead process's claim is taken over."""
+    claims.mkdir(parents=True, exist_ok=True)
+    lock = claims / f"{name}.claim"
+    for _ in range(2):
+        try:
+            fd = os.open(lock, os.O_CREAT | os.O_EXCL | os.O_WRONLY)
+        except FileExistsError:
+            try:
+                owner = int(lock.read_text() or 0)
+            except (OSError, ValueError):
+                owner = 0
+            if owner and (owner == os.getpid() or _alive(owner)):
+                return owner == os.getpid()
+            lock.unlink(missing_ok=True)  # stale: its process is gone
+            continue
+        with os.fdopen(fd, "w") as f:
+            f.write(str(os.getpid()))
+        return True
+    return False
+
+
+def _run_cells(
+    needed: Sequence[tuple[LossSetting, int]],
+    path: Path,
+    claims: Path,
+    run: Callable[[LossSetting, int], None],
+    poll_s: float,
+) -> None:
+    """Run every needed cell that no other process is running; wait for those that one is."""
+    import time
+
+    while True:
+        done = rl_cells(path)
+        todo = [(s, seed) for s, seed in needed if (s.key, seed) not in done]
+        if not todo:
+            return
+        for setting, seed in todo:
+            name = f"{setting.key.replace(':', '_')}-seed{seed}"
+            if (setting.key, seed) not in rl_cells(path) and _claim(claims, name):
+                try:
+                    run(setting, seed)
+                finally:
+                    (claims / f"{name}.claim").unlink(missing_ok=True)
+                break
+        else:
+            time.sleep(poll_s)  # the rest are running in other processes
 
 
 def decision_record(

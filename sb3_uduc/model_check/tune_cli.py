@@ -113,7 +113,7 @@ def main(argv: Sequence[str] | None = None) -> int:
             candidates,
             task.base_id,
             list(range(args.rl_seeds)),
-            out / f"rl-{args.loss}",
+            out / "rl",
             timesteps=steps,
             episodes=args.rl_episodes,
             variant=args.variant,
