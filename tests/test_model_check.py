@@ -301,3 +301,32 @@ def test_confirm_leaves_cells_another_process_runs_and_takes_over_dead_claims(tm
     assert ("nll", 0) not in calls and sorted(calls) == [("nll", 1), ("uduc:1", 0), ("uduc:1", 1)]
     assert results[0].baseline_returns == {0: 500.0, 1: 600.0} and chosen == LossSetting("uduc", 1.0)
     assert [p.name for p in (tmp_path / "claims").glob("*.claim")] == ["nll-seed0.claim"]  # ours are released
+
+
+def test_tune_reg_confirms_the_candidates_with_rl_cells(tmp_path, monkeypatch) -> None:
+    from sb3_uduc.model_check import tune
+
+    def fake(setting, env_id, seed, timesteps, episodes, variant, models):
+        assert (env_id, timesteps, episodes, variant) == ("UDUC/CartpoleBalance-v0", 77, 3, "cpu")
+        return {"setting": setting.key, "seed": seed, "nominal_median": 90.0 + seed}
+
+    monkeypatch.setattr(tune, "_train_cell", fake)
+    monkeypatch.setattr(tune, "screen", lambda *a, **k: [_candidate("uduc:2:tau=3", 2.0)])
+    out = tmp_path / "tune"
+    argv = [*SMOKE, "--params", "pole_mass", "--out", str(out), "--loss", "uduc", "--grid", "2", "--tau", "3",
+            "--rl-seeds", "2", "--rl-steps", "77", "--rl-episodes", "3"]  # fmt: skip
+    assert tune_main(argv) == 0
+    record = json.loads((out / "tune-uduc-tau3.json").read_text())
+    assert record["chosen"] == "uduc:2:tau=3" and record["rl"][0]["diffs"] == [0.0, 0.0]
+    assert {(r["setting"], r["seed"]) for r in read_rows(out / "rl" / "rl_cells.jsonl")} == {
+        ("nll", 0),
+        ("nll", 1),
+        ("uduc:2:tau=3", 0),
+        ("uduc:2:tau=3", 1),
+    }
+
+
+def _candidate(key: str, coef: float):
+    from sb3_uduc.model_check.tune import ScreenResult
+
+    return ScreenResult(key, coef, 1.5, 1.0, 0.0, 0.05, 0.05, active=True, degraded=False)

@@ -69,7 +69,7 @@ def main(argv: Sequence[str] | None = None) -> int:
             )
         if args.rl_seeds < 2:
             raise ValueError(f"--rl-seeds is a count of training seeds and must be >= 2, got {args.rl_seeds}")
-        tau = {"tau": args.tau} if args.loss == "uduc" else {}
+        tau = {"uduc_tau": args.tau} if args.loss == "uduc" else {}
         if args.loss != "uduc" and args.tau != 1.0:
             raise ValueError("--tau is a UDUC setting")
         settings = [
