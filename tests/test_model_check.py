@@ -215,7 +215,15 @@ SMOKE = [
 def test_model_check_cli_writes_tables_and_figures_and_resumes(tmp_path, capsys) -> None:
     out = tmp_path / "mc"
     assert check_main([*SMOKE, "--params", "pole_mass", "--settings", "uduc:1", "--out", str(out)]) == 0
-    for name in ("results.csv", "summary.csv", "summary.md", "pole_mass.png", "rows.jsonl", "data/data.json"):
+    for name in (
+        "results.csv",
+        "summary.csv",
+        "summary.md",
+        "screen.md",
+        "pole_mass.png",
+        "rows.jsonl",
+        "data/data.json",
+    ):
         assert (out / name).is_file(), name
     rows = read_rows(out / "rows.jsonl")
     assert [r["setting"] for r in rows] == ["nll", "uduc:1"]  # the baseline is added
@@ -330,3 +338,18 @@ def _candidate(key: str, coef: float):
     from sb3_uduc.model_check.tune import ScreenResult
 
     return ScreenResult(key, coef, 1.5, 1.0, 0.0, 0.05, 0.05, active=True, degraded=False)
+
+
+def test_screen_markdown_gives_the_verdicts_and_the_best_member_per_parameter() -> None:
+    from sb3_uduc.model_check.report import screen_markdown, screen_verdicts
+
+    rows = [
+        _row("nll", 0, 0.80, 0.100, 1.00),
+        _row("uduc:1", 0, 0.79, 0.150, 0.95),
+        _row("l2:1", 0, 0.1, 0.1, 1.0),
+    ]
+    verdicts = screen_verdicts(rows)
+    assert verdicts == {"uduc:1": "candidate", "l2:1": "degrades"}
+    table = screen_markdown(rows, verdicts).splitlines()
+    assert table[0].startswith("| setting | verdict | nominal R² | Δ R² | disagreement × | best member × p |")
+    assert table[3] == "| uduc:1 | candidate | 0.790 | -0.010 | 1.5 | 0.95 |"
