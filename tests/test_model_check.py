@@ -352,4 +352,7 @@ def test_screen_markdown_gives_the_verdicts_and_the_best_member_per_parameter() 
     assert verdicts == {"uduc:1": "candidate", "l2:1": "degrades"}
     table = screen_markdown(rows, verdicts).splitlines()
     assert table[0].startswith("| setting | verdict | nominal R² | Δ R² | disagreement × | best member × p |")
-    assert table[3] == "| uduc:1 | candidate | 0.790 | -0.010 | 1.5 | 0.95 |"
+    assert table[3:5] == [
+        "| l2:1 | degrades | 0.100 | -0.700 | 1 | 1 |",
+        "| uduc:1 | candidate | 0.790 | -0.010 | 1.5 | 0.95 |",
+    ]

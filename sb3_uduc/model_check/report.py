@@ -279,7 +279,14 @@ def screen_markdown(rows: Sequence[Mapping[str, Any]], verdicts: Mapping[str, st
         *(f"best member × {p}" for p in params),
     ]
     lines = ["| " + " | ".join(head) + " |", "|" + "---|" * len(head)]
-    for key, seeds in by_setting.items():
+    order = {"nll": 0, "l2": 1, "fdiv": 2, "uduc": 3}
+
+    def sort_key(key: str) -> tuple:
+        st = parse_setting(key)
+        return (st.nll_reduction, st.loss != "nll", order[st.loss], st.uduc_tau, st.reg_coef)
+
+    for key in sorted(by_setting, key=sort_key):
+        seeds = by_setting[key]
         base = by_setting.get(parse_setting(key).baseline.key, {})
         paired = [(r, base[s]) for s, r in seeds.items() if s in base]
 
