@@ -356,3 +356,18 @@ def test_screen_markdown_gives_the_verdicts_and_the_best_member_per_parameter() 
         "| l2:1 | degrades | 0.100 | -0.700 | 1 | 1 |",
         "| uduc:1 | candidate | 0.790 | -0.010 | 1.5 | 0.95 |",
     ]
+
+
+def test_a_stochastic_policy_collects_the_same_rows_for_the_same_seed() -> None:
+    def policy(obs):
+        return torch.rand(1).numpy() * 2 - 1  # draws from torch's global generator, as SB3's predict does
+
+    torch.manual_seed(123)
+    expected = torch.rand(1)
+    torch.manual_seed(123)
+    a = collect_transitions("UDUC/CartpoleBalance-v0", 50, 7, policy)
+    assert torch.equal(torch.rand(1), expected)  # the global generator is left as it was
+    b = collect_transitions("UDUC/CartpoleBalance-v0", 50, 7, policy)
+    c = collect_transitions("UDUC/CartpoleBalance-v0", 50, 8, policy)
+    assert all(np.array_equal(x, y) for x, y in zip(a.arrays(), b.arrays(), strict=True))
+    assert not np.array_equal(a.actions, c.actions)

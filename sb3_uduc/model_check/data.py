@@ -13,6 +13,7 @@ from dataclasses import dataclass
 from pathlib import Path
 
 import numpy as np
+import torch
 
 __all__ = [
     "Policy",
@@ -82,7 +83,8 @@ def collect_transitions(
 
     :param env_id: a gymnasium ID (any ``UDUC/`` ID, perturbed or not)
     :param steps: env steps, >= 1
-    :param seed: seed of the first reset and of the random actions
+    :param seed: seed of the first reset, of the random actions and of a stochastic policy's samples (torch's
+        generator, restored afterwards): the same call gives the same rows
     :param policy: ``obs -> action``; ``None``: uniform random actions
     :param env_kwargs: keyword arguments of :func:`sb3_uduc.envs.make_env` (e.g. ``thigh_length=0.4``)
     :return: ``steps`` rows
@@ -96,20 +98,24 @@ def collect_transitions(
     rng = np.random.default_rng(int(seed))
     obs_rows, act_rows, next_rows, rew_rows = [], [], [], []
     obs, _ = env.reset(seed=int(seed))
-    for _ in range(int(steps)):
-        action = (
-            rng.uniform(low, high).astype(np.float32)
-            if policy is None
-            else np.asarray(policy(obs), dtype=np.float32)
-        )
-        nxt, reward, terminated, truncated, _ = env.step(action)
-        obs_rows.append(obs)
-        act_rows.append(action)
-        next_rows.append(nxt)
-        rew_rows.append(float(reward))
-        obs = nxt
-        if terminated or truncated:
-            obs, _ = env.reset()
+    with torch.random.fork_rng(
+        devices=[]
+    ):  # a stochastic policy samples from torch's generator: seed it here
+        torch.manual_seed(int(seed))
+        for _ in range(int(steps)):
+            action = (
+                rng.uniform(low, high).astype(np.float32)
+                if policy is None
+                else np.asarray(policy(obs), dtype=np.float32)
+            )
+            nxt, reward, terminated, truncated, _ = env.step(action)
+            obs_rows.append(obs)
+            act_rows.append(action)
+            next_rows.append(nxt)
+            rew_rows.append(float(reward))
+            obs = nxt
+            if terminated or truncated:
+                obs, _ = env.reset()
     env.close()
     return Transitions(
         *(np.asarray(rows, dtype=np.float32) for rows in (obs_rows, act_rows, next_rows, rew_rows))
