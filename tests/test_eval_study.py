@@ -39,6 +39,7 @@ REPORT_FILES = (
     "robust_auc.csv",
     "robust_auc_seeds.csv",
     "paired.csv",
+    "paired_standing.csv",
     "nominal.csv",
     "robust_auc.md",
     "training_curves.csv",
@@ -377,6 +378,10 @@ def test_sweep_writes_paired_nominal_and_curve_outputs(tiny_sweep):
         "sac,nll,pole_length,2,"
     )
     assert result.report is not None and {r["algo"] for r in result.report.nominal} == {"nll", "sac"}
+    standing = (out / "paired_standing.csv").read_text().splitlines()
+    assert standing[0].startswith("algo,baseline,param,threshold,n_standing_algo") and standing[1].startswith(
+        "sac,nll,pole_length,30,"
+    )
     header = (out / "robust_auc.csv").read_text().splitlines()[0].split(",")
     assert {"nominal_median", "nominal_below", "seed_median", "robust_auc_alt"} <= set(header)
     md = (out / "robust_auc.md").read_text()
@@ -387,7 +392,9 @@ def test_report_from_cells_jsonl_alone_matches_the_sweep(tiny_sweep, tmp_path):
     cfg, out, _ = tiny_sweep
     shutil.copy(out / "cells.jsonl", tmp_path / "cells.jsonl")  # no sweep.json, no models
     report, files = report_folder(tmp_path, threshold=cfg.nominal_threshold, alt_quantile=cfg.alt_quantile)
-    assert sorted(f.name for f in files) == sorted(REPORT_FILES) and report.context.threshold == 30.0
+    optional = {"rliable.csv", "performance_profile.png"}  # with the [stats] extra
+    assert sorted(f.name for f in files if f.name not in optional) == sorted(REPORT_FILES)
+    assert report.context.threshold == 30.0
     for name in REPORT_FILES:
         assert (tmp_path / name).read_bytes() == (out / name).read_bytes(), name
     # with the folder's sweep.json the report settings come from it: the same files again

@@ -3,6 +3,7 @@
 from __future__ import annotations
 
 import json
+from pathlib import Path
 
 import numpy as np
 import pytest
@@ -371,3 +372,22 @@ def test_a_stochastic_policy_collects_the_same_rows_for_the_same_seed() -> None:
     c = collect_transitions("UDUC/CartpoleBalance-v0", 50, 8, policy)
     assert all(np.array_equal(x, y) for x, y in zip(a.arrays(), b.arrays(), strict=True))
     assert not np.array_equal(a.actions, c.actions)
+
+
+COMMITTED = sorted(
+    (Path(__file__).resolve().parents[1] / "docs" / "results").glob("model-check-*/rows.jsonl")
+)
+
+
+@pytest.mark.parametrize("rows_path", COMMITTED, ids=lambda p: p.parent.name)
+def test_committed_checks_recompute_and_results_md_quotes_them(rows_path: Path, tmp_path) -> None:
+    from sb3_uduc.model_check.report import write_report
+
+    folder = rows_path.parent
+    write_report(read_rows(rows_path), tmp_path)
+    for name in ("summary.csv", "summary.md", "screen.md", "results.csv"):
+        assert (tmp_path / name).read_text() == (folder / name).read_text(), f"{folder.name}/{name} differs"
+    text = (folder.parents[2] / "RESULTS.md").read_text()
+    marker = folder.name.removeprefix("model-check-")
+    start = text.index(f"<!-- screen-{marker} -->\n") + len(f"<!-- screen-{marker} -->\n")
+    assert text[start : text.index(f"<!-- /screen-{marker} -->")] == (folder / "screen.md").read_text()
