@@ -42,7 +42,7 @@ install:
 	$(PIP) install -e ".[dev]" -c constraints.txt
 
 test:
-	$(PY) -m pytest -m "not slow" -x -q --timeout=900
+	$(PY) -m pytest -m "not slow" -x -q --timeout=900 --durations=20
 
 test-slow:
 	$(PY) -m pytest -m slow -q

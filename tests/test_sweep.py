@@ -4,10 +4,10 @@ from __future__ import annotations
 
 import importlib.util
 import json
+import os
 import signal
 import subprocess
 import sys
-import time
 from pathlib import Path
 
 import numpy as np
@@ -255,39 +255,43 @@ def test_finished_model_is_evaluated_before_the_next_training_cell(tmp_path):
             assert n_eval == len(done) * 2 * 2
 
 
+#: A test-only child: ``python child.py N ARGV...`` runs the ``eval`` CLI and sends itself SIGKILL right after the
+#: N-th cell row is written (an exact kill point, no sleep-and-poll).
+_KILL_CHILD = """
+import os, signal, sys
+from sb3_uduc.evaluation.cell_store import CellStore
+after, original, count = int(sys.argv[1]), CellStore.append, [0]
+def append(self, row):
+    original(self, row)
+    count[0] += 1
+    if count[0] == after:
+        os.kill(os.getpid(), signal.SIGKILL)
+CellStore.append = append
+from sb3_uduc.__main__ import main
+sys.exit(main(sys.argv[2:]))
+"""
+
+
 def test_sigkilled_process_resumes_to_identical_files(local_run, tmp_path):
-    """A real ``kill -9`` of the CLI in the middle of the sweep, then a rerun on the same folder."""
+    """A real ``kill -9`` of the CLI after its 3rd cell, then a rerun on the same folder."""
     ref, _ = local_run
-    argv = [
-        sys.executable,
-        "-m",
-        "sb3_uduc",
-        "eval",
-        "--config",
-        "tiny",
-        "--backend",
-        "serial",
-        "--no-progress",
-    ]
-    proc = subprocess.Popen(
-        [*argv, "--out", str(tmp_path)], stdout=subprocess.DEVNULL, stderr=subprocess.DEVNULL
+    script = tmp_path / "child.py"
+    script.write_text(_KILL_CHILD)
+    out = tmp_path / "out"
+    argv = ["eval", "--config", "tiny", "--backend", "serial", "--no-progress", "--out", str(out)]
+    env = {**os.environ, "PYTHONPATH": str(Path(__file__).resolve().parents[1])}
+    proc = subprocess.run(
+        [sys.executable, str(script), "3", *argv], env=env, capture_output=True, timeout=600, check=False
     )
-    jsonl = tmp_path / "cells.jsonl"
-    deadline = time.monotonic() + 120
-    while time.monotonic() < deadline and proc.poll() is None:
-        if jsonl.exists() and len(jsonl.read_bytes().splitlines()) >= 3:
-            break
-        time.sleep(0.05)
-    proc.send_signal(signal.SIGKILL)
-    proc.wait(timeout=30)
-    done_before = len(CellStore(jsonl))
-    assert 3 <= done_before < 10, "the sweep finished before it could be killed"
+    assert proc.returncode == -signal.SIGKILL, proc.stderr[-2000:]
+    jsonl = out / "cells.jsonl"
+    assert len(CellStore(jsonl)) == 3
     with open(jsonl, "a") as fh:  # as if the kill had cut a write
         fh.write('{"kind": "eval", "al')
-    result = run_sweep(_tiny(), tmp_path, backend="serial", progress=False)
-    assert result.complete and result.n_ran == result.n_cells - done_before
+    result = run_sweep(_tiny(), out, backend="serial", progress=False)
+    assert result.complete and result.n_ran == result.n_cells - 3
     for name in OUTPUT_FILES:
-        assert (tmp_path / name).read_bytes() == (ref / name).read_bytes(), name
+        assert (out / name).read_bytes() == (ref / name).read_bytes(), name
 
 
 def test_second_driver_on_the_same_folder_is_refused(tmp_path):
