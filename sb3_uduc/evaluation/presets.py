@@ -94,18 +94,6 @@ PRESETS: dict[str, dict[str, Any]] = {
         "nominal_threshold": 600.0,
         "alt_quantile": 0.1,
     },
-    "study-v2-walk": {
-        "task": "walker_walk",
-        "algos": ("nll", "uduc", "sac"),
-        "seeds": (0, 1, 2, 3, 4),
-        "episodes": 10,
-        "grid_points": 20,
-        "zoo_variant": "cpu",
-        "train_eval_freq": 2000,
-        "train_eval_episodes": 10,
-        "nominal_threshold": 500.0,
-        "alt_quantile": 0.1,
-    },
     "dr": {
         "task": "walker_stand",
         "algos": ("sac", "sac-dr", "nll", "nll-dr", "uduc", "uduc-dr"),
@@ -119,6 +107,13 @@ PRESETS: dict[str, dict[str, Any]] = {
         "alt_quantile": 0.1,
         "dr_ranges": "narrow",
     },
+}
+
+PRESETS["study-v2-walk"] = {
+    **PRESETS["study-v2"],
+    "task": "walker_walk",
+    "algos": ("nll", "uduc", "sac"),
+    "nominal_threshold": 500.0,
 }
 
 #: Wall time of the walker presets on 2 cores with 2 workers. None has been timed as one command; their cells
