@@ -391,3 +391,18 @@ def test_committed_checks_recompute_and_results_md_quotes_them(rows_path: Path, 
     marker = folder.name.removeprefix("model-check-")
     start = text.index(f"<!-- screen-{marker} -->\n") + len(f"<!-- screen-{marker} -->\n")
     assert text[start : text.index(f"<!-- /screen-{marker} -->")] == (folder / "screen.md").read_text()
+
+
+@pytest.mark.parametrize(
+    "cells",
+    sorted(p.parent / "rl" / "rl_cells.jsonl" for p in COMMITTED if (p.parent / "rl").is_dir()),
+    ids=lambda p: p.parents[1].name,
+)
+def test_results_md_quotes_the_committed_rl_cells(cells: Path) -> None:
+    from sb3_uduc.model_check.tune import rl_markdown
+
+    text = (cells.parents[4] / "RESULTS.md").read_text()
+    marker = cells.parents[1].name.removeprefix("model-check-")
+    start = text.index(f"<!-- rl-{marker} -->\n") + len(f"<!-- rl-{marker} -->\n")
+    assert text[start : text.index(f"<!-- /rl-{marker} -->")] == rl_markdown(cells)
+    assert {r["timesteps"] for r in read_rows(cells)} == {20_000}

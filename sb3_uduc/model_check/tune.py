@@ -353,3 +353,25 @@ def decision_record(
         "chosen": None if chosen is None else chosen.key,
         "chosen_reg_coef": None if chosen is None else chosen.reg_coef,
     }
+
+
+def rl_markdown(path: str | Path) -> str:
+    """The RL cells of ``rl_cells.jsonl`` as a Markdown table (one row per setting and seed).
+
+    :param path: the file
+    :return: the table
+    """
+    lines = [
+        "| setting | seed | nominal median return | env steps | wall | CPU |",
+        "|---|---:|---:|---:|---:|---|",
+    ]
+    cells = sorted(
+        rl_cells(path).values(),
+        key=lambda r: (LossSetting("nll").key != r["setting"], r["setting"], r["seed"]),
+    )
+    for r in cells:
+        lines.append(
+            f"| {r['setting']} | {r['seed']} | {r['nominal_median']:.0f} | {r['timesteps']} | "
+            f"{float(r['wall_s']) / 60:.0f} min | {r.get('cpu', '')} |"
+        )
+    return "\n".join(lines) + "\n"
