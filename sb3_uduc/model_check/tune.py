@@ -30,7 +30,7 @@ from typing import Any
 
 import numpy as np
 
-from sb3_uduc.model_check.check import LossSetting, host_record, read_rows
+from sb3_uduc.model_check.check import LossSetting, host_record, parse_setting, read_rows
 from sb3_uduc.model_check.report import summarize
 
 __all__ = ["RLResult", "ScreenResult", "confirm", "rl_cells", "screen"]
@@ -119,8 +119,6 @@ def screen(
     summary = {s["setting"]: s for s in summarize(rows)}
     out = []
     for key, s in summary.items():
-        from sb3_uduc.model_check.check import parse_setting
-
         setting = parse_setting(key)
         if (setting.loss, setting.uduc_tau, setting.nll_reduction) != (loss, float(uduc_tau), nll_reduction):
             continue

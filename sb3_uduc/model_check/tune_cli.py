@@ -13,6 +13,7 @@ from __future__ import annotations
 
 import argparse
 import json
+import sys
 from collections.abc import Sequence
 
 __all__ = ["DEFAULT_GRID", "main"]
@@ -80,7 +81,7 @@ def main(argv: Sequence[str] | None = None) -> int:
     except (ValueError, KeyError) as exc:
         console.print(f"[red]error:[/red] {escape(str(exc))}")
         return 2
-    check_argv = list(argv if argv is not None else __import__("sys").argv[1:])
+    check_argv = list(sys.argv[1:] if argv is None else argv)
     check_argv = [*_check_args(check_argv), "--settings", *(s.key for s in settings)]
     if args.reduction != "mean":
         check_argv.append(LossSetting("nll", nll_reduction=args.reduction).key)
