@@ -37,6 +37,23 @@ SETTINGS: dict[str, tuple[str, dict[str, Any]]] = {
     "rr0.2": ("real_ratio 0.2", {"real_ratio": 0.2}),
     "rr0.5": ("real_ratio 0.5", {"real_ratio": 0.5}),
     "h1to5": ("rollout length 1 -> 5 over epochs 1-10", {"rollout_schedule": [1, 10, 1, 5]}),
+    # the learner's candidates (issue "A learner that stands in every seed")
+    "ln-critic": (
+        "LayerNorm in the critics",
+        {"policy_kwargs": {"net_arch": [256, 256], "critic_layer_norm": True}},
+    ),
+    "ln-both": (
+        "LayerNorm in the critics and the actor",
+        {"policy_kwargs": {"net_arch": [256, 256], "critic_layer_norm": True, "actor_layer_norm": True}},
+    ),
+    "actor4": (
+        "actor (and temperature) updated every 4th gradient step (Table 4)",
+        {"actor_update_interval": 4},
+    ),
+    "actor4-gs20": (
+        "actor every 4th step, 20 critic updates per env step (Table 4's 20)",
+        {"actor_update_interval": 4, "gradient_steps": 20},
+    ),
 }
 
 

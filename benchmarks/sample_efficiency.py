@@ -32,6 +32,7 @@ import csv
 import json
 import os
 import platform
+import subprocess
 import time
 from pathlib import Path
 from typing import Any
@@ -135,6 +136,32 @@ class ModelStatsCallback(BaseCallback):
         return True
 
 
+def code_version() -> str:
+    """The git commit of the code this process runs (``unknown`` outside a checkout)."""
+    try:
+        here = Path(__file__).resolve().parent
+        return subprocess.run(
+            ["git", "-C", str(here), "rev-parse", "--short", "HEAD"],
+            capture_output=True,
+            text=True,
+            check=True,
+        ).stdout.strip()
+    except (OSError, subprocess.CalledProcessError):
+        return "unknown"
+
+
+def cpu_model() -> str:
+    """``model name`` of /proc/cpuinfo, with the family and model numbers."""
+    info: dict[str, str] = {}
+    try:
+        for line in Path("/proc/cpuinfo").read_text().splitlines():
+            key, _, value = line.partition(":")
+            info.setdefault(key.strip(), value.strip())
+    except OSError:
+        return platform.processor()
+    return f"{info.get('model name', '?')} (family {info.get('cpu family', '?')}, model {info.get('model', '?')})"
+
+
 def build(name: str, args: argparse.Namespace, seed: int, overrides: dict[str, Any] | None = None) -> Any:
     """The learner ``name`` built from the zoo entry.
 
@@ -192,6 +219,8 @@ def run_one(
         "model_updates": stats_cb.updates,
         "load_avg": [round(x, 2) for x in os.getloadavg()],
         "host": platform.node(),
+        "code": code_version(),
+        "cpu": cpu_model(),
         "finished": time.strftime("%Y-%m-%d %H:%M:%S"),
     }
     final = np.median(eval_cb.returns[-1]) if eval_cb.returns else float("nan")

@@ -31,8 +31,6 @@ from __future__ import annotations
 import argparse
 import json
 import os
-import platform
-import subprocess
 import time
 from pathlib import Path
 from typing import Any
@@ -42,7 +40,16 @@ os.environ.setdefault("MUJOCO_GL", "egl")
 import numpy as np
 import torch as th
 from rich.console import Console
-from sample_efficiency import LEARNERS, ModelStatsCallback, SeededEvalCallback, build, claim, load_runs
+from sample_efficiency import (
+    LEARNERS,
+    ModelStatsCallback,
+    SeededEvalCallback,
+    build,
+    claim,
+    code_version,
+    cpu_model,
+    load_runs,
+)
 
 from sb3_uduc import tune_malloc
 
@@ -187,32 +194,6 @@ def _one_step(
         f"{tag}_reward_mae": round(float((r_pred - rew).abs().mean()), 4),
         f"{tag}_reward_r2": round(r2, 4),
     }
-
-
-def code_version() -> str:
-    """The git commit of the code this process runs (``unknown`` outside a checkout)."""
-    try:
-        here = Path(__file__).resolve().parent
-        return subprocess.run(
-            ["git", "-C", str(here), "rev-parse", "--short", "HEAD"],
-            capture_output=True,
-            text=True,
-            check=True,
-        ).stdout.strip()
-    except (OSError, subprocess.CalledProcessError):
-        return "unknown"
-
-
-def cpu_model() -> str:
-    """``model name`` of /proc/cpuinfo, with the family and model numbers."""
-    info: dict[str, str] = {}
-    try:
-        for line in Path("/proc/cpuinfo").read_text().splitlines():
-            key, _, value = line.partition(":")
-            info.setdefault(key.strip(), value.strip())
-    except OSError:
-        return platform.processor()
-    return f"{info.get('model name', '?')} (family {info.get('cpu family', '?')}, model {info.get('model', '?')})"
 
 
 def run_one(name: str, seed: int, args: argparse.Namespace, console: Console) -> dict[str, Any]:

@@ -20,6 +20,7 @@ from sb3_uduc.fast_sac.adam import FusedAdamStep, use_fused_adam
 from sb3_uduc.fast_sac.fast_sac import FastSAC
 from sb3_uduc.fast_sac.support import supports_fast_update
 from sb3_uduc.fast_sac.update import fast_sac_train
+from sb3_uduc.policies import LAYER_NORM_KEYS, SACPolicy
 
 OBS_DIM, ACT_DIM = 24, 6
 
@@ -60,8 +61,10 @@ def _fill(model: SAC, n: int = 600, seed: int = 0) -> None:
 def _make(net_arch: list[int] | None = None, device: str = "cpu", **kwargs: Any) -> SAC:
     policy_kwargs = {"net_arch": net_arch or [64, 64]}
     policy_kwargs.update(kwargs.pop("policy_kwargs", {}))
+    # the LayerNorm keys need sb3_uduc's SAC policy (SB3's own MlpPolicy otherwise)
+    policy = SACPolicy if set(LAYER_NORM_KEYS) & set(policy_kwargs) else "MlpPolicy"
     model = SAC(
-        "MlpPolicy",
+        policy,
         RandomBoxEnv(),
         buffer_size=1000,
         learning_starts=0,
@@ -149,6 +152,11 @@ def _optimizers(model: SAC) -> list[th.optim.Optimizer]:
         ),
         pytest.param({"net_arch": [256, 256], "policy_kwargs": {"n_critics": 1}}, id="2x256-1critic"),
         pytest.param({"net_arch": [32, 48, 16], "gamma": 0.9, "tau": 0.02}, id="3-layers"),
+        pytest.param({"policy_kwargs": {"critic_layer_norm": True}}, id="critic-layernorm"),
+        pytest.param(
+            {"net_arch": [32, 48], "policy_kwargs": {"critic_layer_norm": True, "actor_layer_norm": True}},
+            id="actor-critic-layernorm",
+        ),
     ],
 )
 def test_matches_sb3_train(kwargs: dict[str, Any], device: str) -> None:
@@ -354,3 +362,108 @@ def test_fast_sac_ent_coef_lr_sets_the_temperature_learning_rate() -> None:
     assert model.ent_coef_optimizer.param_groups[0]["lr"] == 3e-3
     assert model.actor.optimizer.param_groups[0]["lr"] == 3e-4
     assert "ent_coef_lr" in FastSAC.valid_kwargs() and "policy" not in FastSAC.valid_kwargs()
+
+
+def _state(model: SAC, name: str) -> tuple[list[th.Tensor], dict[str, Any]]:
+    net = getattr(model, name)
+    return [p.detach().clone() for p in net.parameters()], copy.deepcopy(net.optimizer.state_dict())
+
+
+def _restore(model: SAC, name: str, saved: tuple[list[th.Tensor], dict[str, Any]]) -> None:
+    net = getattr(model, name)
+    with th.no_grad():
+        for p, v in zip(net.parameters(), saved[0], strict=True):
+            p.copy_(v)
+    net.optimizer.load_state_dict(saved[1])
+
+
+@pytest.mark.parametrize("layer_norm", [False, True], ids=["plain", "layernorm"])
+def test_actor_update_interval_is_sb3_with_the_actor_step_undone(layer_norm: bool) -> None:
+    """With ``actor_update_interval=3`` the run's gradient steps 0, 3, 6, ... are SB3's full steps; on the
+    others the critics take SB3's step (same TD target, same random numbers) while the actor and the
+    temperature stay where they were: SB3 one step at a time with the actor's and temperature's step undone."""
+    policy_kwargs = {"critic_layer_norm": True, "actor_layer_norm": True} if layer_norm else {}
+    reference = _make(policy_kwargs=policy_kwargs)
+    fast = copy.deepcopy(reference)
+    fast.actor_update_interval = 3  # type: ignore[attr-defined]
+    use_fused_adam(reference.actor.optimizer)  # the fast update switches the optimizers to fused Adam
+    step = 0
+    for call, steps in enumerate([4, 3, 1]):
+        np.random.seed(100 + call)
+        th.manual_seed(100 + call)
+        for _ in range(steps):
+            actor_before = _state(reference, "actor")
+            ent_before = (
+                reference.log_ent_coef.detach().clone(),
+                copy.deepcopy(reference.ent_coef_optimizer.state_dict()),
+            )
+            SAC.train(reference, 1, 32)
+            if step % 3 != 0:
+                _restore(reference, "actor", actor_before)
+                with th.no_grad():
+                    reference.log_ent_coef.copy_(ent_before[0])
+                reference.ent_coef_optimizer.load_state_dict(ent_before[1])
+            step += 1
+        np.random.seed(100 + call)
+        th.manual_seed(100 + call)
+        fast_sac_train(fast, steps, 32)
+    tol = {"atol": 1e-5, "rtol": 1e-5}
+    for name in ("actor", "critic", "critic_target"):
+        ref_params = dict(getattr(reference, name).named_parameters())
+        for key, param in getattr(fast, name).named_parameters():
+            th.testing.assert_close(
+                param, ref_params[key], **tol, msg=lambda m, k=f"{name}.{key}": f"{k}: {m}"
+            )
+    th.testing.assert_close(fast.log_ent_coef, reference.log_ent_coef, **tol)
+    actor_steps = fast.actor.optimizer.state[next(fast.actor.parameters())]["step"]
+    critic_steps = fast.critic.optimizer.state[next(fast.critic.parameters())]["step"]
+    assert (float(actor_steps), float(critic_steps)) == (3.0, 8.0)  # steps 0, 3, 6 of 8
+
+
+def test_actor_update_interval_refused_without_the_fast_update() -> None:
+    with pytest.raises(ValueError, match="actor_update_interval=2 needs the fast update"):
+        FastSAC("MlpPolicy", RandomBoxEnv(), actor_update_interval=2, fast_update=False)
+    with pytest.raises(ValueError, match="does not support this model: gSDE"):
+        FastSAC("MlpPolicy", RandomBoxEnv(), actor_update_interval=2, use_sde=True)
+    with pytest.raises(ValueError, match="actor_update_interval"):
+        FastSAC("MlpPolicy", RandomBoxEnv(), actor_update_interval=0)
+
+
+def test_layer_norm_policy_kwargs_fast_and_saved(tmp_path: Path) -> None:
+    """FastSAC's MlpPolicy takes the LayerNorm keys, trains with the fast update and loads them back."""
+    model = FastSAC(
+        "MlpPolicy",
+        RandomBoxEnv(),
+        learning_starts=10,
+        batch_size=16,
+        policy_kwargs={"net_arch": [16, 16], "critic_layer_norm": True, "actor_layer_norm": True},
+        actor_update_interval=2,
+        seed=0,
+    )
+    assert isinstance(model.policy, SACPolicy)
+    assert sum(isinstance(m, nn.LayerNorm) for m in model.critic.modules()) == 4  # 2 critics x 2 layers
+    assert sum(isinstance(m, nn.LayerNorm) for m in model.critic_target.modules()) == 4
+    assert sum(isinstance(m, nn.LayerNorm) for m in model.actor.modules()) == 2
+    assert supports_fast_update(model) == (True, "")
+    with warnings.catch_warnings():
+        warnings.simplefilter("error")  # no fallback warning
+        model.learn(20)
+    model.save(tmp_path / "ln.zip")
+    loaded = FastSAC.load(tmp_path / "ln.zip")
+    assert loaded.policy.critic_layer_norm and loaded.policy.actor_layer_norm
+    assert loaded.actor_update_interval == 2
+    obs = np.zeros((1, OBS_DIM), np.float32)
+    np.testing.assert_array_equal(
+        model.predict(obs, deterministic=True)[0], loaded.predict(obs, deterministic=True)[0]
+    )
+
+
+def test_layer_norm_keys_refused_for_other_policies() -> None:
+    from sb3_uduc.policies import layer_norm_policy_class
+
+    with pytest.raises(ValueError, match="need the SAC MlpPolicy"):
+        layer_norm_policy_class(nn.Module, {"critic_layer_norm": True}, "TD3WithModel")
+    with pytest.raises(ValueError, match="must be True or False"):
+        FastSAC("MlpPolicy", RandomBoxEnv(), policy_kwargs={"critic_layer_norm": "yes"})
+    plain = FastSAC("MlpPolicy", RandomBoxEnv())
+    assert type(plain.policy).__module__ == "stable_baselines3.sac.policies"  # no key: SB3's own class

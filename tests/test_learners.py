@@ -81,7 +81,12 @@ def test_sac_with_model_keeps_its_options_and_defaults():
     assert SACWithModel.valid_kwargs() == sorted(
         {*_sac_kwarg_names(), *MODEL_DEFAULTS, "zoo_variant", "zoo_conf"}
     )
-    assert MODEL_DEFAULTS == {**COMMON_MODEL_DEFAULTS, "ent_coef_lr": None, "fast_update": True}
+    assert MODEL_DEFAULTS == {
+        **COMMON_MODEL_DEFAULTS,
+        "ent_coef_lr": None,
+        "fast_update": True,
+        "actor_update_interval": 1,
+    }
     assert SACWithModel.__module__ == "sb3_uduc.learners.sac" and issubclass(SACWithModel, ModelBasedMixin)
 
 

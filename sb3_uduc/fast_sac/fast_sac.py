@@ -14,9 +14,10 @@ from stable_baselines3.common.utils import update_learning_rate
 from stable_baselines3.sac.policies import SACPolicy
 
 from sb3_uduc.cpu import resolve_threads, torch_threads
-from sb3_uduc.fast_sac.support import use_fast_update
+from sb3_uduc.fast_sac.support import check_actor_update_interval, use_fast_update
 from sb3_uduc.fast_sac.update import unchecked_fast_sac_train
 from sb3_uduc.guards import RealTransitionCheck
+from sb3_uduc.policies import layer_norm_policy_class
 
 __all__ = ["FastSAC"]
 
@@ -36,6 +37,8 @@ class FastSAC(RealTransitionCheck, SAC):
         (``learning_rate``)
     :param n_threads: torch intra-op threads during :meth:`learn`, restored afterwards: ``"auto"`` (1 on a CPU
         device, unchanged on a GPU), an int, or ``None`` (leave torch's setting); see :mod:`sb3_uduc.cpu`
+    :param actor_update_interval: update the actor and the temperature on every k-th gradient step only (Table
+        4's "actor update frequency"; needs the fast update)
 
     Real transitions are checked for NaN/inf before they enter the replay buffer
     (:class:`~sb3_uduc.guards.RealTransitionCheck`).
@@ -74,12 +77,14 @@ class FastSAC(RealTransitionCheck, SAC):
         fast_update: bool = True,
         ent_coef_lr: float | None = None,
         n_threads: int | str | None = "auto",
+        actor_update_interval: int = 1,
     ) -> None:
         from sb3_uduc.hyperparams.schema import validate_hyperparams
 
         validate_hyperparams(locals(), "FastSAC keyword argument", convert=False)
         self.fast_update = fast_update
         self.ent_coef_lr = ent_coef_lr
+        self.actor_update_interval = actor_update_interval
         resolve_threads(n_threads, "cpu")  # validates
         self.n_threads = n_threads
         self._fast_update_warned = False
@@ -156,7 +161,7 @@ class FastSAC(RealTransitionCheck, SAC):
 
     @classmethod
     def valid_kwargs(cls) -> list[str]:
-        """The constructor's keyword arguments (SAC's plus ``fast_update``, ``ent_coef_lr``, ``n_threads``).
+        """The constructor's keyword arguments (SAC's plus ``fast_update``, ``ent_coef_lr``, ``n_threads``, ``actor_update_interval``).
 
         :return: names
         """
@@ -164,7 +169,11 @@ class FastSAC(RealTransitionCheck, SAC):
         return [p for p in inspect.signature(cls.__init__).parameters if p not in skip]
 
     def _setup_model(self) -> None:
+        self.policy_class = layer_norm_policy_class(
+            self.policy_class, self.policy_kwargs, type(self).__name__
+        )
         super()._setup_model()
+        check_actor_update_interval(self)
         if self.ent_coef_lr is not None and self.ent_coef_optimizer is not None:
             update_learning_rate(self.ent_coef_optimizer, float(self.ent_coef_lr))
 

@@ -14,8 +14,9 @@ from stable_baselines3.sac.policies import Actor, SACPolicy
 from torch import nn
 
 from sb3_uduc.fast_sac.networks import relu_mlp_layers
+from sb3_uduc.policies import LayerNormActor, LayerNormCritic
 
-__all__ = ["supports_fast_update", "use_fast_update"]
+__all__ = ["check_actor_update_interval", "supports_fast_update", "use_fast_update"]
 
 
 def supports_fast_update(algo: SAC) -> tuple[bool, str]:
@@ -34,10 +35,10 @@ def supports_fast_update(algo: SAC) -> tuple[bool, str]:
     if isinstance(algo.observation_space, spaces.Dict):
         return False, "Dict observation spaces are not supported"
     actor, critic, critic_target = policy.actor, policy.critic, policy.critic_target
-    if type(actor) is not Actor:
+    if type(actor) not in (Actor, LayerNormActor):
         return False, f"actor {type(actor).__name__} is not SB3's Actor"
     for name, net in (("critic", critic), ("critic_target", critic_target)):
-        if type(net) is not ContinuousCritic:
+        if type(net) not in (ContinuousCritic, LayerNormCritic):
             return False, f"{name} {type(net).__name__} is not SB3's ContinuousCritic"
     if type(actor.action_dist) is not SquashedDiagGaussianDistribution:
         return False, f"action distribution {type(actor.action_dist).__name__} is not SquashedDiagGaussian"
@@ -59,7 +60,7 @@ def supports_fast_update(algo: SAC) -> tuple[bool, str]:
     nets += [(f"critic_target.qf{i}", q) for i, q in enumerate(critic_target.q_networks)]
     for name, net in nets:
         if relu_mlp_layers(net) is None:
-            return False, f"{name} is not a Linear/ReLU MLP"
+            return False, f"{name} is not a Linear/ReLU MLP (LayerNorm optional)"
     for name, head in (("actor.mu", actor.mu), ("actor.log_std", actor.log_std)):
         if type(head) is not nn.Linear:
             return False, f"{name} is not an nn.Linear"
@@ -89,3 +90,27 @@ def use_fast_update(algo: SAC) -> bool:
         )
         algo._fast_update_warned = True  # type: ignore[attr-defined]
     return ok
+
+
+def check_actor_update_interval(algo: SAC) -> None:
+    """Refuse ``actor_update_interval > 1`` where the fast update does not run (SB3's ``SAC.train()`` updates
+    the actor at every gradient step and cannot skip it).
+
+    :param algo: a SAC with an ``actor_update_interval`` attribute (default 1)
+    :raises ValueError: for an interval that is not a positive int, or one > 1 without the fast update
+    """
+    interval = getattr(algo, "actor_update_interval", 1)
+    if isinstance(interval, bool) or not isinstance(interval, int) or interval < 1:
+        raise ValueError(f"actor_update_interval must be an integer >= 1, got {interval!r}")
+    if interval == 1:
+        return
+    if not getattr(algo, "fast_update", False):
+        raise ValueError(
+            f"actor_update_interval={interval} needs the fast update (fast_update=True); SB3's SAC.train() "
+            "updates the actor at every gradient step"
+        )
+    ok, reason = supports_fast_update(algo)
+    if not ok:
+        raise ValueError(
+            f"actor_update_interval={interval} needs the fast update, which does not support this model: {reason}"
+        )

@@ -12,7 +12,7 @@ from stable_baselines3.sac.policies import LOG_STD_MAX, LOG_STD_MIN
 from torch.nn import functional as F
 
 from sb3_uduc.fast_sac.adam import FusedAdamStep, use_fused_adam
-from sb3_uduc.fast_sac.networks import Layer, mlp_backward, mlp_forward, mlp_layers
+from sb3_uduc.fast_sac.networks import Layer, NormCache, mlp_backward, mlp_forward, mlp_layers
 from sb3_uduc.fast_sac.support import supports_fast_update
 
 __all__ = ["fast_sac_train", "unchecked_fast_sac_train"]
@@ -69,6 +69,7 @@ def unchecked_fast_sac_train(algo: SAC, gradient_steps: int, batch_size: int) ->
     assert not auto_ent_coef or isinstance(target_entropy, float)
     replay_buffer = algo.replay_buffer
     assert replay_buffer is not None
+    actor_update_interval = int(getattr(algo, "actor_update_interval", 1))
 
     ent_coefs: list[th.Tensor] = []
     ent_coef_losses: list[th.Tensor] = []
@@ -82,13 +83,37 @@ def unchecked_fast_sac_train(algo: SAC, gradient_steps: int, batch_size: int) ->
                 data = replay_buffer.sample(batch_size, env=algo._vec_normalize_env)
             discounts = data.discounts if data.discounts is not None else algo.gamma
             n = data.observations.shape[0]
+            if (algo._n_updates + gradient_step) % actor_update_interval != 0:
+                # Critic-only step (Table 4's actor update frequency): the actor only for the TD target
+                critic_losses.append(
+                    _critic_only_step(
+                        algo,
+                        data,
+                        discounts,
+                        actor,
+                        latent,
+                        mu_layer,
+                        log_std_layer,
+                        squash_eps,
+                        q_nets,
+                        q_target_nets,
+                        critic_step,
+                    )
+                )
+                ent_coefs.append(th.exp(log_ent_coef) if auto_ent_coef else algo.ent_coef_tensor)  # type: ignore[arg-type]
+                if gradient_step % algo.target_update_interval == 0:
+                    th._foreach_mul_(target_params, 1 - algo.tau)
+                    th._foreach_add_(target_params, critic_params, alpha=algo.tau)
+                    polyak_update(algo.batch_norm_stats, algo.batch_norm_stats_target, 1.0)
+                continue
 
             # Actor on observations (rows :n) and next observations (rows n:) at once
             features = actor.extract_features(
                 th.cat([data.observations, data.next_observations]), actor.features_extractor
             )
             obs_features, next_features = features[:n], features[n:]
-            latent_acts = mlp_forward(features, latent)
+            latent_norms: NormCache = []
+            latent_acts = mlp_forward(features, latent, latent_norms)
             latent_pi = latent_acts[-1]
             mean_actions = F.linear(latent_pi, mu_layer.weight, mu_layer.bias)
             log_std_raw = F.linear(latent_pi, log_std_layer.weight, log_std_layer.bias)
@@ -141,7 +166,8 @@ def unchecked_fast_sac_train(algo: SAC, gradient_steps: int, batch_size: int) ->
             mse_norm = 2.0 / target_q_values.numel()
             critic_loss: th.Tensor | None = None
             for q_net in q_nets:
-                acts = mlp_forward(critic_input, q_net)
+                q_norms: NormCache = []
+                acts = mlp_forward(critic_input, q_net, q_norms)
                 current_q = acts[-1]
                 mse = F.mse_loss(current_q, target_q_values)
                 critic_loss = mse if critic_loss is None else critic_loss + mse
@@ -152,6 +178,7 @@ def unchecked_fast_sac_train(algo: SAC, gradient_steps: int, batch_size: int) ->
                     q_net,
                     weight_grads=True,
                     input_grad=False,
+                    norms=q_norms,
                 )
             assert critic_loss is not None
             critic_losses.append(0.5 * critic_loss)
@@ -160,7 +187,8 @@ def unchecked_fast_sac_train(algo: SAC, gradient_steps: int, batch_size: int) ->
             # Actor loss with the updated critic
             actions_pi = actions[:n]
             pi_input = th.cat([obs_features, actions_pi], dim=1)
-            pi_acts = [mlp_forward(pi_input, q_net) for q_net in q_nets]
+            pi_norms: list[NormCache] = [[] for _ in q_nets]
+            pi_acts = [mlp_forward(pi_input, q_net, c) for q_net, c in zip(q_nets, pi_norms, strict=True)]
             q_values_pi = th.cat([acts[-1] for acts in pi_acts], dim=1)
             min_qf_pi, min_index = th.min(q_values_pi, dim=1, keepdim=True)
             actor_losses.append((ent_coef * log_prob - min_qf_pi).mean())
@@ -171,7 +199,12 @@ def unchecked_fast_sac_train(algo: SAC, gradient_steps: int, batch_size: int) ->
             grad_input: th.Tensor | None = None
             for i in range(len(q_nets) - 1, -1, -1):  # autograd accumulates the last critic's first
                 g = mlp_backward(
-                    grad_q[:, i : i + 1], pi_acts[i], q_nets[i], weight_grads=False, input_grad=True
+                    grad_q[:, i : i + 1],
+                    pi_acts[i],
+                    q_nets[i],
+                    weight_grads=False,
+                    input_grad=True,
+                    norms=pi_norms[i],
                 )
                 assert g is not None
                 grad_input = g if grad_input is None else grad_input + g
@@ -196,6 +229,7 @@ def unchecked_fast_sac_train(algo: SAC, gradient_steps: int, batch_size: int) ->
                     neg_sq,
                     squash_arg,
                 ),
+                latent_norms=latent_norms,
             )
             actor_step.step()
 
@@ -215,10 +249,100 @@ def unchecked_fast_sac_train(algo: SAC, gradient_steps: int, batch_size: int) ->
     algo._n_updates += gradient_steps
     algo.logger.record("train/n_updates", algo._n_updates, exclude="tensorboard")
     algo.logger.record("train/ent_coef", np.mean(_to_floats(ent_coefs)))
-    algo.logger.record("train/actor_loss", np.mean(_to_floats(actor_losses)))
+    if actor_losses:  # none in a call of critic-only steps (actor_update_interval)
+        algo.logger.record("train/actor_loss", np.mean(_to_floats(actor_losses)))
     algo.logger.record("train/critic_loss", np.mean(_to_floats(critic_losses)))
     if len(ent_coef_losses) > 0:
         algo.logger.record("train/ent_coef_loss", np.mean(_to_floats(ent_coef_losses)))
+
+
+def _squashed_sample(
+    latent_pi: th.Tensor, mu_layer: Layer, log_std_layer: Layer, squash_eps: float
+) -> tuple[th.Tensor, th.Tensor]:
+    """Actions sampled from SB3's squashed Gaussian and their log-probabilities (no gradient kept).
+
+    The generator advances as in a full step, which draws the noise of the batch's observations first: a
+    critic-only step's TD target is the one a full step would compute.
+
+    :param latent_pi: the actor's latent features
+    :param mu_layer: the mean layer
+    :param log_std_layer: the log-std layer
+    :param squash_eps: the distribution's epsilon of the tanh correction
+    :return: ``(actions, log_prob [N, 1])``
+    """
+    mean_actions = F.linear(latent_pi, mu_layer.weight, mu_layer.bias)
+    log_std = F.linear(latent_pi, log_std_layer.weight, log_std_layer.bias).clamp(LOG_STD_MIN, LOG_STD_MAX)
+    std = log_std.exp()
+    th.empty_like(mean_actions).normal_()  # the observations' noise of a full step, unused
+    noise = th.empty_like(mean_actions).normal_()
+    gaussian_actions = mean_actions + noise * std
+    actions = th.tanh(gaussian_actions)
+    log_density = -((gaussian_actions - mean_actions) ** 2) / (2 * std**2) - std.log() - _LOG_SQRT_2PI
+    log_prob = log_density.sum(dim=1) - th.log(1 - actions**2 + squash_eps).sum(dim=1)
+    return actions, log_prob.reshape(-1, 1)
+
+
+def _critic_only_step(
+    algo: SAC,
+    data: object,
+    discounts: th.Tensor | float,
+    actor: object,
+    latent: list[Layer],
+    mu_layer: Layer,
+    log_std_layer: Layer,
+    squash_eps: float,
+    q_nets: list[list[Layer]],
+    q_target_nets: list[list[Layer]],
+    critic_step: FusedAdamStep,
+) -> th.Tensor:
+    """One critic update without the actor and temperature updates (``actor_update_interval > 1``).
+
+    :param algo: the SAC model
+    :param data: the sampled ``ReplayBufferSamples``
+    :param discounts: per-row discounts or ``gamma``
+    :param actor: the actor (for its features extractor)
+    :param latent: the actor's latent layers
+    :param mu_layer: the mean layer
+    :param log_std_layer: the log-std layer
+    :param squash_eps: the tanh correction's epsilon
+    :param q_nets: the critics' layers
+    :param q_target_nets: the target critics' layers
+    :param critic_step: the critic's Adam step
+    :return: the critic loss
+    """
+    obs, next_obs = data.observations, data.next_observations  # type: ignore[attr-defined]
+    next_features = actor.extract_features(next_obs, actor.features_extractor)  # type: ignore[attr-defined]
+    next_actions, next_log_prob = _squashed_sample(
+        mlp_forward(next_features, latent)[-1], mu_layer, log_std_layer, squash_eps
+    )
+    ent_coef = th.exp(algo.log_ent_coef) if algo.ent_coef_optimizer is not None else algo.ent_coef_tensor
+    target_input = th.cat([next_features, next_actions], dim=1)
+    next_q_values = mlp_forward(target_input, q_target_nets[0])[-1]
+    for q_net in q_target_nets[1:]:
+        next_q_values = th.minimum(next_q_values, mlp_forward(target_input, q_net)[-1])
+    next_q_values = next_q_values - ent_coef * next_log_prob
+    target_q_values = data.rewards + (1 - data.dones) * discounts * next_q_values  # type: ignore[attr-defined]
+    obs_features = actor.extract_features(obs, actor.features_extractor)  # type: ignore[attr-defined]
+    critic_input = th.cat([obs_features, data.actions], dim=1)  # type: ignore[attr-defined]
+    mse_norm = 2.0 / target_q_values.numel()
+    critic_loss: th.Tensor | None = None
+    for q_net in q_nets:
+        norms: NormCache = []
+        acts = mlp_forward(critic_input, q_net, norms)
+        current_q = acts[-1]
+        mse = F.mse_loss(current_q, target_q_values)
+        critic_loss = mse if critic_loss is None else critic_loss + mse
+        mlp_backward(
+            (current_q - target_q_values).mul_(mse_norm).mul_(0.5),
+            acts,
+            q_net,
+            weight_grads=True,
+            input_grad=False,
+            norms=norms,
+        )
+    assert critic_loss is not None
+    critic_step.step()
+    return 0.5 * critic_loss
 
 
 def _to_floats(values: list[th.Tensor]) -> list[float]:
@@ -241,6 +365,7 @@ def _actor_backward(
     log_std_layer: Layer,
     n: int,
     tensors: tuple[th.Tensor, ...],
+    latent_norms: NormCache | None = None,
 ) -> None:
     """Gradients of the actor loss w.r.t. the actor's parameters, stored in their ``.grad``.
 
@@ -255,6 +380,7 @@ def _actor_backward(
     :param log_std_layer: the log-std layer
     :param n: number of rows that the loss depends on (the ``observations`` part)
     :param tensors: forward intermediates for all ``2n`` rows, see the call in :func:`unchecked_fast_sac_train`
+    :param latent_norms: the LayerNorm intermediates of ``latent_pi``'s forward (all ``2n`` rows)
     """
     log_std_raw, std, noise, actions, two_var, diff, neg_sq, squash_arg = (t[:n] for t in tensors)
     # log_prob = sum(log_density) - sum(log(squash_arg)); both sums expand the gradient
@@ -284,4 +410,12 @@ def _actor_backward(
     log_std_layer.bias.grad = grad_log_std.sum(0)
     if latent:
         grad_latent = grad_mean.mm(mu_layer.weight) + grad_log_std.mm(log_std_layer.weight)
-        mlp_backward(grad_latent, [a[:n] for a in latent_acts], latent, weight_grads=True, input_grad=False)
+        norms = [None if c is None else (c[0][:n], c[1][:n], c[2][:n]) for c in latent_norms or []]
+        mlp_backward(
+            grad_latent,
+            [a[:n] for a in latent_acts],
+            latent,
+            weight_grads=True,
+            input_grad=False,
+            norms=norms or None,
+        )

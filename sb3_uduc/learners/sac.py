@@ -21,7 +21,7 @@ from stable_baselines3.common.noise import ActionNoise
 from stable_baselines3.common.type_aliases import GymEnv, Schedule
 from stable_baselines3.sac.policies import SACPolicy
 
-from sb3_uduc.fast_sac.support import use_fast_update
+from sb3_uduc.fast_sac.support import check_actor_update_interval, use_fast_update
 from sb3_uduc.fast_sac.update import fast_sac_train
 from sb3_uduc.model_based import ModelBasedMixin, compose_docstring, records_passed_arguments
 from sb3_uduc.model_based.options import ZOO_OPTIONS, learner_model_defaults
@@ -29,7 +29,7 @@ from sb3_uduc.model_based.options import ZOO_OPTIONS, learner_model_defaults
 __all__ = ["MODEL_DEFAULTS", "SACWithModel"]
 
 #: SACWithModel's model-side keyword arguments and their defaults (Table 4 of the paper where it gives a value).
-MODEL_DEFAULTS: dict[str, Any] = learner_model_defaults("ent_coef_lr", "fast_update")
+MODEL_DEFAULTS: dict[str, Any] = learner_model_defaults("ent_coef_lr", "fast_update", "actor_update_interval")
 
 
 class SACWithModel(ModelBasedMixin, SAC):
@@ -65,6 +65,7 @@ class SACWithModel(ModelBasedMixin, SAC):
 
     ent_coef_lr: float | None
     fast_update: bool
+    actor_update_interval: int
 
     @records_passed_arguments
     def __init__(
@@ -123,6 +124,7 @@ class SACWithModel(ModelBasedMixin, SAC):
         trainer_kwargs: Mapping[str, Any] | None = None,
         ent_coef_lr: float | None = None,
         fast_update: bool = True,
+        actor_update_interval: int = 1,
         n_threads: int | str | None = "auto",
         n_timesteps: int | None = None,
         zoo_variant: str | None = "auto",
@@ -131,6 +133,10 @@ class SACWithModel(ModelBasedMixin, SAC):
         **kwargs: Any,
     ) -> None:
         self._init_model_based(locals(), kwargs)
+
+    def _setup_model(self) -> None:
+        super()._setup_model()
+        check_actor_update_interval(self)
 
     def _learner_train(self, gradient_steps: int, batch_size: int) -> None:
         """SAC's gradient steps: :func:`~sb3_uduc.fast_sac.fast_sac_train` where it applies, else SB3's.

@@ -50,6 +50,7 @@ from sb3_uduc.model_based.options import (
 from sb3_uduc.model_based.persistence import ModelPersistence
 from sb3_uduc.model_based.rollouts import ModelRollouts
 from sb3_uduc.model_env.model_env import ModelEnv
+from sb3_uduc.policies import layer_norm_policy_class
 
 if TYPE_CHECKING:
     from stable_baselines3.common.off_policy_algorithm import OffPolicyAlgorithm
@@ -258,6 +259,9 @@ class ModelBasedMixin(ModelRollouts, ModelPersistence, RealTransitionCheck, _Bas
     # ------------------------------------------------------------------ setup
     def _setup_model(self) -> None:
         self._check_base_arguments()
+        self.policy_class = layer_norm_policy_class(
+            self.policy_class, self.policy_kwargs, type(self).__name__
+        )
         super()._setup_model()
         self._apply_ent_coef_lr()
         self._setup_dynamics()

@@ -70,8 +70,13 @@ COMMON_MODEL_DEFAULTS: dict[str, Any] = {
 }
 
 #: Options only some learners take: the entropy temperature's learning rate (SAC, TQC, CrossQ), the fast SAC
-#: update (SAC) and TD3's exploration noise.
-LEARNER_OPTION_DEFAULTS: dict[str, Any] = {"ent_coef_lr": None, "fast_update": True, "exploration_noise": 0.1}
+#: update and the actor's update interval (SAC) and TD3's exploration noise.
+LEARNER_OPTION_DEFAULTS: dict[str, Any] = {
+    "ent_coef_lr": None,
+    "fast_update": True,
+    "exploration_noise": 0.1,
+    "actor_update_interval": 1,
+}
 
 #: Keyword arguments that do not change the algorithm: passing only these still applies zoo defaults.
 NEUTRAL_KWARGS = frozenset({"verbose", "seed", "device", "tensorboard_log", "stats_window_size"})
@@ -123,6 +128,9 @@ MODEL_OPTION_DOCS: dict[str, str] = {
     "fast_update": "run SAC's gradient steps with :func:`sb3_uduc.fast_sac.fast_sac_train` (the same update as "
     "SB3's ``SAC.train()``, with hand-written gradients; several times fewer ops per step), falling back to "
     "SB3's own ``train()`` with a warning where it does not apply (e.g. ``use_sde``); ``False``: always SB3's",
+    "actor_update_interval": "update the actor and the entropy temperature on every k-th SAC gradient step "
+    'only (counted over the run; the critics every step): Table 4\'s "actor update frequency" (4 for walker) '
+    "in the semantics of pytorch_sac. Needs the fast update (``fast_update=True`` and a supported policy)",
     "exploration_noise": "standard deviation of the Gaussian exploration noise in the scaled action space "
     "``[-1, 1]`` (TD3 paper: 0.1), added to the actor's actions in the env (as SB3's ``NormalActionNoise``, "
     "used when ``action_noise`` is ``None``) and in the model rollouts; ``None`` or 0: none (SB3's TD3 "

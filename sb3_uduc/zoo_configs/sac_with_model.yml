@@ -17,8 +17,9 @@
 #   temperature learning rate  -> ent_coef_lr (SACWithModel extension), init temperature -> ent_coef: auto_<v>
 #   critic target update rate / frequency -> tau / target_update_interval (counted in gradient steps)
 #   sac updates per step -> gradient_steps (train_freq 1), epochs to retain sac buffer -> retain_epochs
-#   actor update frequency (4 for walker) and critic update frequency have NO SB3 equivalent: SB3's SAC
-#   updates the actor at every gradient step.
+#   actor update frequency (4 walker, 1 humanoid) -> actor_update_interval (a FastSAC/SACWithModel extension:
+#   the actor and temperature step on every k-th gradient step, counted over the run; SB3's SAC has no such
+#   option); critic update frequency 1 is SB3's behaviour.
 #   episode length -> epoch_length (the rollout schedule's epoch), model update frequency -> model_train_freq
 #   `reg_coef` maps each `model_loss` to its Table 5 coefficient (nll has none), so `model_loss` alone picks
 #   the variant: SACWithModel("UDUC/WalkerStand-v0", model_loss="nll") or `--model-loss nll`.
@@ -41,6 +42,7 @@ UDUC/WalkerStand-v0: &walker_paper
   buffer_size: 1000000
   learning_starts: 5000
   policy_kwargs: "dict(net_arch=dict(pi=[1024, 1024], qf=[1024, 1024]))"
+  actor_update_interval: 4   # Table 4 "actor update frequency"
   # --- dynamics model and rollouts (Table 4) ---
   model_loss: uduc
   reg_coef: {nll: 0.0, l2: 0.1, fdiv: 0.01, uduc: 0.01}   # Table 5, walker_stand
@@ -64,6 +66,7 @@ UDUC/HumanoidWalk-v0: &humanoid_paper
   learning_rate: !!float 1e-4
   ent_coef_lr: !!float 1e-4
   target_entropy: -1.0
+  actor_update_interval: 1   # Table 4
   ensemble_size: 7
   rollout_schedule: [20, 300, 1, 25]
   retain_epochs: 5
@@ -96,6 +99,7 @@ UDUC/WalkerStand-v0@cpu: &walker_cpu
   learning_starts: 1000
   buffer_size: 100000
   policy_kwargs: "dict(net_arch=[256, 256])"
+  actor_update_interval: 1   # not yet Table 4's 4: measured first (BENCHMARKS.md, "MBPO settings")
   model_max_steps: 200
   model_lr: !!float 1e-3
 
@@ -110,6 +114,7 @@ UDUC/HumanoidWalk-v0@cpu:
   learning_rate: !!float 1e-4
   ent_coef_lr: !!float 1e-4
   target_entropy: -1.0
+  actor_update_interval: 1   # Table 4
   ensemble_size: 7
   rollout_schedule: [5, 20, 1, 5]   # shortened schedule: the run has 20 epochs, not 200
   retain_epochs: 5
