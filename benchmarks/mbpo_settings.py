@@ -54,6 +54,7 @@ SETTINGS: dict[str, tuple[str, dict[str, Any]]] = {
         "actor every 4th step, 20 critic updates per env step (Table 4's 20)",
         {"actor_update_interval": 4, "gradient_steps": 20},
     ),
+    "reset5k": ("SAC networks reset every 5k env steps (SR-SAC)", {"reset_interval": 5000}),
 }
 
 

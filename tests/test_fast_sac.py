@@ -467,3 +467,53 @@ def test_layer_norm_keys_refused_for_other_policies() -> None:
         FastSAC("MlpPolicy", RandomBoxEnv(), policy_kwargs={"critic_layer_norm": "yes"})
     plain = FastSAC("MlpPolicy", RandomBoxEnv())
     assert type(plain.policy).__module__ == "stable_baselines3.sac.policies"  # no key: SB3's own class
+
+
+def test_reset_interval_resets_networks_adam_and_temperature(tmp_path: Path) -> None:
+    """Resets at env steps 40 and 80 of a 100-step run: fresh weights (targets = critics), empty Adam
+    states, the temperature back at its start; the buffer is kept; the count survives save/load."""
+    model = FastSAC(
+        "MlpPolicy",
+        "Pendulum-v1",
+        learning_starts=10,
+        batch_size=16,
+        ent_coef="auto_0.5",
+        policy_kwargs={"net_arch": [16]},
+        reset_interval=40,
+        seed=0,
+    )
+    seen: list[tuple[int, float, int]] = []
+    original = FastSAC.train
+
+    def train(self: FastSAC, gradient_steps: int, batch_size: int = 64) -> None:
+        before = self._n_resets
+        original(self, gradient_steps, batch_size)
+        if self._n_resets != before:  # the call that reset: one update from fresh weights and Adam
+            step = self.critic.optimizer.state[next(self.critic.parameters())]["step"]
+            seen.append((self.num_timesteps, float(th.exp(self.log_ent_coef.detach())), int(step)))
+
+    model.train = train.__get__(model)  # type: ignore[method-assign]
+    model.learn(100)
+    assert [s[0] for s in seen] == [40, 80] and model._n_resets == 2
+    assert all(s[2] == 1 for s in seen)  # Adam started over: one step since the reset
+    assert all(abs(s[1] - 0.5) < 0.01 for s in seen)  # one temperature step away from 0.5
+    assert model.replay_buffer.size() == 100
+    model.save(tmp_path / "r.zip")
+    assert FastSAC.load(tmp_path / "r.zip")._n_resets == 2
+    with pytest.raises(ValueError, match="reset_interval"):
+        FastSAC("MlpPolicy", "Pendulum-v1", reset_interval=0)
+
+
+def test_reset_sac_gives_fresh_weights() -> None:
+    from sb3_uduc.resets import reset_sac
+
+    model = _make(policy_kwargs={"critic_layer_norm": True})
+    _train_both(model, copy.deepcopy(model), calls=[3], batch_size=32)
+    before = {k: v.clone() for k, v in model.policy.state_dict().items()}
+    reset_sac(model)
+    after = model.policy.state_dict()
+    weights = [k for k in before if k.endswith("weight") and "critic_target" not in k]
+    assert weights and all(not th.equal(before[k], after[k]) for k in weights)
+    for key, value in model.critic.state_dict().items():
+        th.testing.assert_close(model.critic_target.state_dict()[key], value)
+    assert len(model.critic.optimizer.state) == 0 and len(model.actor.optimizer.state) == 0

@@ -18,6 +18,7 @@ from sb3_uduc.fast_sac.support import check_actor_update_interval, use_fast_upda
 from sb3_uduc.fast_sac.update import unchecked_fast_sac_train
 from sb3_uduc.guards import RealTransitionCheck
 from sb3_uduc.policies import layer_norm_policy_class
+from sb3_uduc.resets import check_reset_interval, maybe_reset_sac
 
 __all__ = ["FastSAC"]
 
@@ -39,6 +40,8 @@ class FastSAC(RealTransitionCheck, SAC):
         device, unchanged on a GPU), an int, or ``None`` (leave torch's setting); see :mod:`sb3_uduc.cpu`
     :param actor_update_interval: update the actor and the temperature on every k-th gradient step only (Table
         4's "actor update frequency"; needs the fast update)
+    :param reset_interval: env steps between resets of the actor, critics, targets, Adam states and temperature
+        (SR-SAC's primacy-bias remedy, :mod:`sb3_uduc.resets`); ``None``: never
 
     Real transitions are checked for NaN/inf before they enter the replay buffer
     (:class:`~sb3_uduc.guards.RealTransitionCheck`).
@@ -78,6 +81,7 @@ class FastSAC(RealTransitionCheck, SAC):
         ent_coef_lr: float | None = None,
         n_threads: int | str | None = "auto",
         actor_update_interval: int = 1,
+        reset_interval: int | None = None,
     ) -> None:
         from sb3_uduc.hyperparams.schema import validate_hyperparams
 
@@ -85,6 +89,9 @@ class FastSAC(RealTransitionCheck, SAC):
         self.fast_update = fast_update
         self.ent_coef_lr = ent_coef_lr
         self.actor_update_interval = actor_update_interval
+        check_reset_interval(reset_interval)
+        self.reset_interval = reset_interval
+        self._n_resets = 0
         resolve_threads(n_threads, "cpu")  # validates
         self.n_threads = n_threads
         self._fast_update_warned = False
@@ -125,6 +132,7 @@ class FastSAC(RealTransitionCheck, SAC):
         :param gradient_steps: number of gradient steps
         :param batch_size: minibatch size of each step
         """
+        maybe_reset_sac(self)
         if use_fast_update(self):
             unchecked_fast_sac_train(self, gradient_steps, batch_size)
         else:
@@ -161,7 +169,7 @@ class FastSAC(RealTransitionCheck, SAC):
 
     @classmethod
     def valid_kwargs(cls) -> list[str]:
-        """The constructor's keyword arguments (SAC's plus ``fast_update``, ``ent_coef_lr``, ``n_threads``, ``actor_update_interval``).
+        """The constructor's keyword arguments (SAC's plus ``fast_update``, ``ent_coef_lr``, ``n_threads``, ``actor_update_interval``, ``reset_interval``).
 
         :return: names
         """

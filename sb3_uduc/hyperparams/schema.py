@@ -91,6 +91,7 @@ HYPERPARAMETERS: dict[str, HyperparameterSpec] = {
     "ent_coef_lr": float_spec(0.0, lo_open=True, none=True, none_means="use learning_rate"),
     "fast_update": bool_spec(),
     "actor_update_interval": _POSITIVE_INT,
+    "reset_interval": int_spec(1, none=True, none_means="never"),
     "n_threads": option_spec(
         "'auto' or an integer >= 1", check_n_threads, none=True, none_means="leave torch's"
     ),

@@ -25,11 +25,14 @@ from sb3_uduc.fast_sac.support import check_actor_update_interval, use_fast_upda
 from sb3_uduc.fast_sac.update import fast_sac_train
 from sb3_uduc.model_based import ModelBasedMixin, compose_docstring, records_passed_arguments
 from sb3_uduc.model_based.options import ZOO_OPTIONS, learner_model_defaults
+from sb3_uduc.resets import check_reset_interval, maybe_reset_sac
 
 __all__ = ["MODEL_DEFAULTS", "SACWithModel"]
 
 #: SACWithModel's model-side keyword arguments and their defaults (Table 4 of the paper where it gives a value).
-MODEL_DEFAULTS: dict[str, Any] = learner_model_defaults("ent_coef_lr", "fast_update", "actor_update_interval")
+MODEL_DEFAULTS: dict[str, Any] = learner_model_defaults(
+    "ent_coef_lr", "fast_update", "actor_update_interval", "reset_interval"
+)
 
 
 class SACWithModel(ModelBasedMixin, SAC):
@@ -66,6 +69,7 @@ class SACWithModel(ModelBasedMixin, SAC):
     ent_coef_lr: float | None
     fast_update: bool
     actor_update_interval: int
+    reset_interval: int | None
 
     @records_passed_arguments
     def __init__(
@@ -125,6 +129,7 @@ class SACWithModel(ModelBasedMixin, SAC):
         ent_coef_lr: float | None = None,
         fast_update: bool = True,
         actor_update_interval: int = 1,
+        reset_interval: int | None = None,
         n_threads: int | str | None = "auto",
         n_timesteps: int | None = None,
         zoo_variant: str | None = "auto",
@@ -137,6 +142,7 @@ class SACWithModel(ModelBasedMixin, SAC):
     def _setup_model(self) -> None:
         super()._setup_model()
         check_actor_update_interval(self)
+        check_reset_interval(self.reset_interval)
 
     def _learner_train(self, gradient_steps: int, batch_size: int) -> None:
         """SAC's gradient steps: :func:`~sb3_uduc.fast_sac.fast_sac_train` where it applies, else SB3's.
@@ -144,6 +150,7 @@ class SACWithModel(ModelBasedMixin, SAC):
         :param gradient_steps: number of gradient steps
         :param batch_size: SAC batch size
         """
+        maybe_reset_sac(self)
         if use_fast_update(self):
             fast_sac_train(self, gradient_steps, batch_size)
         else:

@@ -76,6 +76,7 @@ LEARNER_OPTION_DEFAULTS: dict[str, Any] = {
     "fast_update": True,
     "exploration_noise": 0.1,
     "actor_update_interval": 1,
+    "reset_interval": None,
 }
 
 #: Keyword arguments that do not change the algorithm: passing only these still applies zoo defaults.
@@ -131,6 +132,8 @@ MODEL_OPTION_DOCS: dict[str, str] = {
     "actor_update_interval": "update the actor and the entropy temperature on every k-th SAC gradient step "
     'only (counted over the run; the critics every step): Table 4\'s "actor update frequency" (4 for walker) '
     "in the semantics of pytorch_sac. Needs the fast update (``fast_update=True`` and a supported policy)",
+    "reset_interval": "env steps between resets of the SAC networks (fresh actor, critics and targets, Adam "
+    "states and temperature; buffers and model kept): the primacy-bias remedy of SR-SAC; ``None``: never",
     "exploration_noise": "standard deviation of the Gaussian exploration noise in the scaled action space "
     "``[-1, 1]`` (TD3 paper: 0.1), added to the actor's actions in the env (as SB3's ``NormalActionNoise``, "
     "used when ``action_noise`` is ``None``) and in the model rollouts; ``None`` or 0: none (SB3's TD3 "
