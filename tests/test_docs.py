@@ -42,8 +42,10 @@ REPO = Path(__file__).resolve().parent.parent
 PAGES: tuple[Path, ...] = (REPO / "README.md", *sorted((REPO / "docs").glob("*.md")))
 #: Pages whose links are checked as well (the pages above link into them).
 LINKED_PAGES: tuple[Path, ...] = (REPO / "RESULTS.md", REPO / "BENCHMARKS.md")
-#: Time limit of one runnable Python block, in seconds (blocks should take a few).
-BLOCK_LIMIT_S = 60
+#: Time limit of one runnable Python block, in seconds: a guard against a hang, not a speed check (blocks take
+#: a few seconds idle, the Quick start at ``learn(10)`` ~30 s; a machine busy with two training runs makes that
+#: 2-3x slower, and 60 s failed there).
+BLOCK_LIMIT_S = 120
 #: Time limit of one block marked ``<!-- slow: ... -->`` or of one ``--quick`` command, in seconds.
 SLOW_LIMIT_S = 900
 #: Time limit of one ``--help`` / ``--list`` command, in seconds (its imports take seconds on a loaded machine).

@@ -86,6 +86,7 @@ def test_sac_with_model_keeps_its_options_and_defaults():
         "ent_coef_lr": None,
         "fast_update": True,
         "actor_update_interval": 1,
+        "reset_interval": None,
     }
     assert SACWithModel.__module__ == "sb3_uduc.learners.sac" and issubclass(SACWithModel, ModelBasedMixin)
 
