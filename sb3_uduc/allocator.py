@@ -3,8 +3,8 @@
 PyTorch's CPU tensors come straight from ``malloc``. Every training step of the ensemble allocates and frees the
 same few megabytes of activations and gradients, and with glibc's defaults the freed memory goes back to the
 kernel (the heap top is trimmed; blocks above the dynamic mmap threshold are unmapped), so the next step takes a
-page fault on every 4 KiB page it touches again. On the 2-vCPU development VM that was 160-210 page faults and
-~1 ms of kernel time per ensemble step (B = 5, batch 256), 12-15 % of the step.
+page fault on every 4 KiB page it touches again: a noticeable share of a small ensemble step on the CPU
+(measured: BENCHMARKS.md, "Dynamics ensemble", *malloc tuned*).
 
 :func:`tune_malloc` raises the trim and mmap thresholds with ``mallopt`` so that freed memory is kept for
 reuse, as PyTorch's CUDA caching allocator does on GPUs (the usual CPU advice is to preload jemalloc or

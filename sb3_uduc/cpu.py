@@ -2,7 +2,8 @@
 
 Threads. SAC at SB3's usual size (2x256 MLPs, batch 256) runs many small matrix products; torch's default
 of one intra-op thread per core makes each of them wait for the other threads, and on a busy machine (or when
-two training processes share the cores) that was 5-10x slower than a single thread (BENCHMARKS.md "Threads").
+two training processes share the cores) that is several times slower than a single thread (BENCHMARKS.md
+"Threads").
 The model-based learners (:class:`~sb3_uduc.SACWithModel`, ``TD3WithModel``, ...) and
 :class:`~sb3_uduc.FastSAC` therefore take ``n_threads="auto"``: on a CPU
 device ``learn()`` runs with ONE torch thread and restores the caller's setting afterwards
@@ -36,16 +37,16 @@ __all__ = [
 ]
 
 #: A CPU run whose SAC updates are estimated to take longer than this (seconds) gets a warning. Three hours:
-#: the estimate is measured in a fraction of a second and, on a machine whose cores other processes share,
-#: came out up to ~3x too high (69 ms per update for the 20k-step CPU entry, whose updates took ~25 ms there),
-#: while a GPU-sized entry on a CPU is estimated at hundreds of hours: the threshold separates the two.
+#: the quick estimate can read a few times too high on a busy machine, while a GPU-sized entry on a CPU is
+#: estimated at hundreds of hours, so the threshold separates the two (measurements: BENCHMARKS.md, "The
+#: slow-run estimate of learn()").
 SLOW_RUN_WARNING_S = 3 * 3600.0
 
 #: Ratio of one SAC update to one forward+backward of the actor plus one of the critics at the same batch size
 #: (the update also runs the target critics, the actor on the next observations and the critics again for the
 #: actor loss, and three optimizer steps), for the fast update (:func:`sb3_uduc.fast_sac.fast_sac_train`) and
-#: for SB3's ``SAC.train()``. Measured on one thread (walker, batch 256, load average 2.9 on 2 cores): fast
-#: 2.5 at 2x256 and 3.3 at 2x1024, SB3 4.8 and 4.0. The estimate is a rough guide, not a promise.
+#: for SB3's ``SAC.train()``; rounded from the ratios in BENCHMARKS.md, "The slow-run estimate of learn()".
+#: The estimate is a rough guide, not a promise.
 UPDATE_COST_FACTOR = {"fast": 3.0, "sb3": 4.5}
 
 

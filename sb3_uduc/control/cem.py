@@ -7,7 +7,7 @@ step* and samples the next state from that member's Gaussian), and refitting the
 ``elite_ratio`` fraction; the executed action is the first step of the final mean (Algorithm 2 line 15).
 Everything is one batched torch computation over ``envs x population x particles`` (no Python loop over
 candidates or particles). A model may also offer a fused ``sequence_returns`` (the whole horizon in one call;
-the cart-pole physics ensemble does, 1.56x faster per control step); the planner then uses it (``fused``).
+the cart-pole physics ensemble does: BENCHMARKS.md, "CEM-MPC rollout"); the planner then uses it (``fused``).
 
 Choices where Algorithm 2 is silent (all constructor options):
 

@@ -51,7 +51,8 @@ def _contrast_gap(u: Tensor, inv_var: Tensor, v: Tensor) -> Tensor:
     tiny GEMMs (slow on CPU) and a ``[J, B, N, D]`` broadcast moves ``J`` times the memory. Instead the rows
     are taken in blocks of ``k``: one ``[B k, D] x [D, J k]`` GEMM per block gives every (member row, sample
     row) pair of the block, and the ``k`` matching pairs are read off its block diagonal (``k`` times the tiny
-    FLOPs, ``N / k`` GEMMs). At B = 5 / 7 the UDUC loss (forward and backward) is 1.5-2.5x faster this way.
+    FLOPs, ``N / k`` GEMMs), which makes the UDUC loss faster on the CPU (BENCHMARKS.md, "Dynamics ensemble",
+    "Why the UDUC step got cheaper").
 
     :param u: ``[B, N, D]``.
     :param inv_var: ``[B, N, D]``.
@@ -211,9 +212,8 @@ def fdiv_regularizer(means: Tensor, reduction: str = "mean", squash: str = "tanh
     ``s`` is ``squash``. The original is a classifier's term: it compares *softmax probabilities*, so its
     distances are bounded (at most 2) and so is the regularizer. On a regression model's raw means the same
     formula has no lower bound: ``logsumexp(-d)`` tends to ``-min_j d`` and its gradient grows with the distance,
-    so minimizing it drives the members' means at the widened inputs apart without limit. On walker_stand with
-    Table 5's ``lambda = 0.01`` the raw form reached distances of ~1e14 within 200 gradient steps and wrecked the
-    fit on the data (held-out MSE 0.95 -> 197), and a study cell died with an infinite gradient norm. The default
+    so minimizing it drives the members' means at the widened inputs apart without limit (what that did on
+    walker_stand: docs/model.md, "Losses"; BENCHMARKS.md, "FDIV on raw vs squashed means"). The default
     ``"tanh"`` is this project's translation of the softmax to regression: it compares ``tanh`` of the
     (standardized) means, so every distance is at most 4 with ``reduction="mean"``, the regularizer is bounded
     below, and the push fades once members disagree by more than a few target stds.

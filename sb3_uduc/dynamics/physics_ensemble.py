@@ -244,8 +244,8 @@ class CartpolePhysicsEnsemble(nn.Module):
         The same trajectory sampling as calling :meth:`predict` once per step (a uniformly random member per
         row and step, then that member's Gaussian), in one pass that keeps the four state components as
         contiguous rows, gathers each step's per-member constants by ``index_select`` and draws every step's
-        members in one call: on the CEM of Table 6 (10,000 rows) a control step runs about 1.6x faster than
-        with the step-by-step loop (``benchmarks/cem_rollout.py``). The arithmetic is ``cartpole_step``'s,
+        members in one call, which makes the CEM's control step faster than the step-by-step loop
+        (``benchmarks/cem_rollout.py``; BENCHMARKS.md, "CEM-MPC rollout"). The arithmetic is ``cartpole_step``'s,
         operation for operation; only the order of the random draws differs (all members first, then each
         step's noise), so for given ``member_idx`` it equals the loop bit for bit, noise included when the
         generator states match (tests pin both).

@@ -45,7 +45,8 @@ class NonFiniteLossError(ValueError):
 
 
 def _make_adam(params: list[torch.nn.Parameter], lr: float, weight_decay: float) -> torch.optim.Adam:
-    """Adam with the fused kernel where this torch build has it (CPU and CUDA; ~2.5x faster step on CPU)."""
+    """Adam with the fused kernel where this torch build has it (CPU and CUDA; a faster step than the for-loop
+    Adam: BENCHMARKS.md, "Dynamics ensemble")."""
     try:
         return torch.optim.Adam(params, lr=lr, weight_decay=weight_decay, fused=True)
     except (RuntimeError, TypeError):  # pragma: no cover - device/dtype without a fused kernel

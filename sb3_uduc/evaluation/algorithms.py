@@ -5,9 +5,9 @@ MBPO), ``l2``, ``fdiv`` and ``uduc`` -- all built as :class:`sb3_uduc.sac_with_m
 matching ``model_loss``. Two model-free references are built as :class:`sb3_uduc.fast_sac.FastSAC`
 (Stable-Baselines3's SAC update, computed faster, plus the entry's ``ent_coef_lr``):
 
-* ``sac`` ("SAC"): **1 gradient step per env step** -- what a user would pick instead of a model-based learner.
-  On ``UDUC/WalkerStand-v0@cpu`` (20k steps) it did no worse than SAC at the entry's 10 updates per step
-  (median return 407 vs 367 over 2 seeds) and costs about 7x less (about 4 vs 30 min on one core);
+* ``sac`` ("SAC"): **1 gradient step per env step** -- what a user would pick instead of a model-based learner,
+  and on the CPU entry no worse than SAC at the entry's update rate for a fraction of its cost (docs/sweep.md,
+  "Algorithms");
 * ``sac-utd`` ("SAC (matched UTD)"): the entry's ``gradient_steps``, i.e. the model-based learners' update
   rate, to tell the gain of the model apart from the gain of the extra updates.
 

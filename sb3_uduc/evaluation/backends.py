@@ -123,8 +123,8 @@ class SerialBackend(Backend):
 class LocalBackend(Backend):
     """A ``spawn`` process pool of ``workers`` processes, each with one torch thread.
 
-    Two single-thread processes beat one two-thread process for SAC on 2 cores (75 vs 50 updates/s, measured
-    for issue 6), hence one thread per worker and one worker per core.
+    Two single-thread processes beat one two-thread process for SAC on 2 cores (BENCHMARKS.md, "Threads"),
+    hence one thread per worker and one worker per core.
 
     :param workers: number of worker processes
     """

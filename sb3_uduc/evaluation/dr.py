@@ -21,24 +21,10 @@ grid values lie inside)::
     cartpole_balance  pole_mass (0.1)           logU(0.05, 3.37)    4/10     logU(0.05, 10.0)
                       pole_length (1.0)         U(0.55, 1.45)       3/10     U(0.3, 3.0)
 
-Why these numbers:
-
-* ``narrow`` is, per parameter, an interval **one third as wide as Table 1's test range**, measured linearly
-  like the Robust-AUC grid, **centred on the nominal value** (0.225 +- 0.1, 0.3 +- 0.1, 0.7 +- 0.33, 1.0 +-
-  0.45), and shifted inside the test range where the nominal value sits at its lower end (damping 0.1 and pole
-  mass 0.1: the lowest third, 0.1 + 9.9 / 3 = 3.4 and 0.05 + 9.95 / 3 = 3.37). It is the default because a DR
-  range that covers the whole test range trains on the very conditions it is tested on, which makes the
-  comparison with single-environment learners trivial; with ``narrow`` two thirds of every test range are
-  unseen in training, so the sweep still measures robustness to conditions outside the training
-  distribution (UDUC's claim), now for DR too.
-* ``wide`` is Table 1's whole test range (the upper bound of what DR can do here).
-* Damping and pole mass act multiplicatively and span two decades: they are drawn **log-uniformly** (in
-  ``narrow`` the median damping drawn is about 0.58 and 70% of the episodes have a damping below 1.2, the
-  second grid value); lengths and friction uniformly.
-
-Drawn geometry (thigh/torso lengths) is rounded to RandomizedEnv's default 1 mm grid; with both lengths
-randomized the grid has far more cells than its patch cache, so nearly every reset compiles one small model
-(~1.2 ms): about 20 resets per 2e4-step walker run, i.e. negligible.
+``narrow`` (the default) is a third of each test range around the nominal value, so two thirds of every test
+range stay unseen in training and the sweep still measures robustness outside the training distribution;
+``wide`` is the whole test range; damping and pole mass are drawn log-uniformly. Why these numbers:
+docs/tasks.md, "Why these named ranges".
 """
 
 from __future__ import annotations

@@ -116,12 +116,10 @@ PRESETS["study-v2-walk"] = {
     "nominal_threshold": 500.0,
 }
 
-#: Wall time of the walker presets on 2 cores with 2 workers. None has been timed as one command; their cells
-#: have: the default's 123 cells are the ``study``'s seed-0 cells of nll, uduc and sac (same settings), and the
-#: study records every cell's ``wall_s``. Per cell, on the 2026-12-15 host shared with 2-5 other jobs: a
-#: SACWithModel training cell 51-74 min (about 40 min of one core), a SAC cell 7 min, an evaluation cell
-#: (10 episodes) 8-11 s; on the 2026-12-21/22 host, whose GEMM was about 4x slower per core: 130-156 min, 13 min
-#: and 16-21 s. The host decides: compare ``benchmarks/sac_update.py`` with BENCHMARKS.md before a long run.
+#: Wall time of the walker presets on 2 cores with 2 workers, estimated from their cells' measured times (no
+#: preset has been timed as one command; the ``--help`` text shows these). The host decides: the cell times
+#: and hosts behind them are in docs/sweep.md, "Presets"; compare ``benchmarks/sac_update.py`` with
+#: BENCHMARKS.md before a long run.
 PRESET_ESTIMATES: dict[str, str] = {
     "default": (
         "about 50 min on 2 idle cores of a host like the 2026-12-15 one, about 2.5 h where GEMM is 4x slower "

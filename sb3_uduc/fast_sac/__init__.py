@@ -36,14 +36,13 @@ cancelling terms of the Gaussian log-density. The Gaussian noise is drawn as ``r
 ``observations`` and then for ``next_observations``, so that with the same global torch seed the noise is the
 same. What remains is floating-point rounding: from identical weights the gradients of a step come out bit for
 bit equal to SB3's, but the fused Adam kernel rounds differently from the for-loop one in the last bit, so the
-parameters drift apart at the 1e-8 level (about 5e-8 after 100 updates; ``tests/test_fast_sac.py`` checks 1e-5
-after 10). One visible difference: SB3 leaves the last step's gradients in the parameters' ``.grad`` (the
-critic's polluted by the actor loss); here ``.grad`` is None after ``train()``.
+parameters drift apart at the 1e-8 level (docs/learners.md, "Fast SAC update"; ``tests/test_fast_sac.py``
+checks 1e-5 after 10 updates). One visible difference: SB3 leaves the last step's gradients in the
+parameters' ``.grad`` (the critic's polluted by the actor loss); here ``.grad`` is None after ``train()``.
 
-Speed (``benchmarks/sac_update.py``, median of per-round ratios, 2x256, batch 256, obs 24, act 6, one thread
-on the shared 2-vCPU development VM, load average 1.5-1.9): 1.53x (quartiles 1.49-1.65); the 16 matrix
-products are then about 60 % of a step, so the ratio shrinks when a neighbouring process competes for the core
-and grows for smaller networks (over 2x at 2x16).
+Speed: the gain is the overhead removed around the 16 matrix products, so it grows for smaller networks and
+shrinks when another process competes for the core; ``benchmarks/sac_update.py`` measures it (numbers:
+BENCHMARKS.md, "Fast SAC update").
 
 Supported: :class:`~stable_baselines3.sac.policies.SACPolicy` (``MlpPolicy``) with SB3's ``Actor`` and
 ``ContinuousCritic``, a parameter-free :class:`~stable_baselines3.common.torch_layers.FlattenExtractor`

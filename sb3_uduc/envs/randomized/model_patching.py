@@ -98,7 +98,8 @@ def _changed(a: Any, b: Any) -> tuple[set[str], set[str]]:
 
 @dataclass(frozen=True)
 class _Layout:
-    """Where each parameter of a dm_control model lands in the compiled model (measured, see module docstring)."""
+    """Where each parameter of a dm_control model lands in the compiled model (measured once per model; how:
+    docs/tasks.md, "How the randomized env works")."""
 
     recompiled: tuple[str, ...]
     #: in-place parameter -> ((field, flat indices, stock values at those indices), ...)

@@ -51,8 +51,8 @@ class RandomizedEnv(
     Build it with ``make_env(env_id, randomize=...)`` (the canonical form, same arguments). Observation and
     action spaces are those of the base task; ``observation_groups`` passes through (dm_control tasks).
     The drawn values are applied before the base env is reset, so the first observation of an episode is
-    already from the new physics. See the module docstring for seeding, the exact in-place edits, the
-    quantization of geometry parameters and the bounded patch cache.
+    already from the new physics. Seeding, the exact in-place edits, the quantization of geometry parameters
+    and the bounded patch cache: docs/tasks.md, "How the randomized env works".
 
     The wrapper records its (canonicalised) arguments, so ``env.spec.make()`` / ``gymnasium.make(env.spec)``
     rebuild the same randomized env.
@@ -168,7 +168,8 @@ class RandomizedEnv(
     ) -> tuple[np.ndarray, dict[str, Any]]:
         """Draw new parameters, write them into the physics, then reset the base env.
 
-        :param seed: reseeds the parameter RNG (see the module docstring) and the base env
+        :param seed: reseeds the parameter RNG (docs/tasks.md, "How the randomized env works") and the base
+            env
         :param options: forwarded to the base env
         :return: ``(obs, info)`` with ``info["params"]``: every parameter of the task this episode
         """

@@ -30,8 +30,8 @@ METHODS: tuple[str, ...] = ("uduc", "ensemble", "single", "uniform")
 AXES: dict[str, str] = {"pole_mass": "pole mass m (kg)", "pole_length": "pole length l (m, full length)"}
 NOMINAL: dict[str, float] = {"pole_mass": NOMINAL_POLE_MASS, "pole_length": NOMINAL_POLE_LENGTH}
 TEST_RANGES: dict[str, tuple[float, float]] = {"pole_mass": (0.05, 10.0), "pole_length": (0.3, 3.0)}
-#: The members' default std (``StudyConfig.model_noise_std``): chosen by the regime study (issue 14, RESULTS.md),
-#: where members' σ = 0.03 on the task's noise 0.01 gave every method its best Robust-AUC, at 50 and 200 epochs.
+#: The members' default std (``StudyConfig.model_noise_std``): chosen by the cart-pole regime study, where it
+#: gave every method its best Robust-AUC (RESULTS.md, "Cart-pole study"; docs/cartpole.md, "The regime study").
 MODEL_NOISE_STD: float = 0.03
 
 
