@@ -1,5 +1,5 @@
 """The cart-pole equations pinned: hand-computed steps, gymnasium's constants and its HALF-length convention at
-every length, and the structure that makes the pole length nearly irrelevant to a controller (issue 14, point 2).
+every length, and the structure that makes the pole length nearly irrelevant to a controller (docs/cartpole_length.md).
 
 Reference equations (Barto, Sutton & Anderson 1983 without friction, Florian 2007; gymnasium's ``CartPoleEnv``),
 with ``h = l / 2`` the half length, ``M`` the cart mass, ``m`` the pole mass, ``F = 10 * clip(a, -1, 1)``::

@@ -77,7 +77,7 @@ def test_cem_improves_on_random_actions_on_the_nominal_task() -> None:
 
 
 def test_the_nominal_model_balances_short_and_long_poles_but_not_a_heavy_one() -> None:
-    """Issue 14 point 2 (docs/cartpole_length.md): a CEM on the NOMINAL model (m = 0.1, l = 1.0, no learning)
+    """Why the pole length barely matters (docs/cartpole_length.md): a CEM on the NOMINAL model (m = 0.1, l = 1.0, no learning)
     balances the ends of the test length range for the full 100 steps, since the length only rescales the
     pole's time; a 10 kg pole, which needs ten times the holding force, falls."""
     returns = {}

@@ -1,4 +1,4 @@
-"""``device="cuda"`` without CUDA (issue 29): one warning naming both devices, and config.yml records the device."""
+"""``device="cuda"`` without CUDA: one warning naming both devices, and config.yml records the device."""
 
 from __future__ import annotations
 

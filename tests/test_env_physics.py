@@ -1,4 +1,4 @@
-"""Task suite (issue 2): each perturbation edits the built MuJoCo model as specified, changes the dynamics,
+"""Task suite: each perturbation edits the built MuJoCo model as specified, changes the dynamics,
 and the nominal task is identical to stock dm_control."""
 
 from __future__ import annotations

@@ -1,4 +1,4 @@
-"""Task suite (issue 2): IDs, registration, validation, seeding, checkers, truncation, rendering."""
+"""Task suite: IDs, registration, validation, seeding, checkers, truncation, rendering."""
 
 from __future__ import annotations
 
@@ -47,7 +47,7 @@ def _maybe_skip(env_id: str) -> None:
 # ----------------------------------------------------------------------------------------- specs & IDs
 
 
-def test_task_table_matches_issue():
+def test_task_table_matches_the_paper():
     assert set(TASKS) == {"WalkerStand", "WalkerWalk", "HumanoidWalk", "CartpoleBalance"}
     assert TASK_ALIASES == {
         "walker_stand": "WalkerStand",
@@ -216,7 +216,7 @@ def test_on_demand_registration_and_kwargs_route():
     env3.close()
 
 
-# Off-grid values from issue 29: gymnasium's own lookup answered "Did you mean: CartpoleBalance-mass0.05?".
+# Off-grid values (not on a registered ID's grid): gymnasium's own lookup answered "Did you mean: CartpoleBalance-mass0.05?".
 OFF_GRID_IDS = [
     "UDUC/CartpoleBalance-mass5-v0",
     "UDUC/WalkerWalk-damping7-v0",

@@ -1,4 +1,4 @@
-"""Task suite input errors (issue 12, point 8): mistyped names, non-number values, keywords contradicting the ID."""
+"""Task suite input errors: mistyped names, non-number values, keywords contradicting the ID."""
 
 from __future__ import annotations
 

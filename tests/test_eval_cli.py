@@ -1,4 +1,4 @@
-"""``python -m sb3_uduc eval`` (issue 6): options, errors, a user's own model, resume from the command line."""
+"""``python -m sb3_uduc eval``: options, errors, a user's own model, resume from the command line."""
 
 from __future__ import annotations
 

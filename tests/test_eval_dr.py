@@ -1,4 +1,4 @@
-"""Domain-randomization learners of the sweep: sac-dr, nll-dr, uduc-dr (issue 15, points 2 and 4)."""
+"""Domain-randomization learners of the sweep (sac-dr, nll-dr, uduc-dr): their ranges, training, report rows."""
 
 from __future__ import annotations
 

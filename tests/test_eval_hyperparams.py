@@ -1,4 +1,4 @@
-"""``eval --hyperparams`` runs the experiment asked for (issue 12, points 3, 4 and 8).
+"""``eval --hyperparams`` runs the experiment asked for.
 
 Overrides merge into the preset's values, unknown keys are refused for every algorithm, the effective
 hyperparameters are printed and stored in ``sweep.json``; ``--model`` finds its env in the run's files and a
@@ -119,7 +119,7 @@ def test_effective_hyperparams_are_printed_and_stored(tmp_path, capsys):
     assert row["kind"] == "train" and row["kwargs"]["learning_starts"] == 60
 
 
-# ------------------------------------------------------------------------------------ --model (point 8)
+# ------------------------------------------------------------------ --model: a user's saved model
 
 
 @pytest.fixture

@@ -1,4 +1,4 @@
-"""The walker_stand study of the sweep (issue 11): the SAC references, nominal competence, the default and
+"""The walker_stand study of the sweep: the SAC references, nominal competence, the default and
 study presets, paired statistics, the 10%-quantile reading, training curves and ``--report-only``."""
 
 from __future__ import annotations
@@ -92,7 +92,7 @@ def _train_row(algo, seed, nominal=None, curve=None):
     return row
 
 
-# ------------------------------------------------------------------------------------ registry (point 1)
+# --------------------------------------------------------------- registry: the SAC references
 
 
 def test_sac_is_fastsac_at_one_update_and_sac_utd_at_the_entrys():
@@ -195,7 +195,7 @@ def test_help_states_the_estimates_and_the_new_paths():
     assert set(PRESETS) >= {"default", "study", "paper", "tiny"}
 
 
-# ---------------------------------------------------------------------------- nominal competence (point 1)
+# ---------------------------------------------- nominal competence: seeds that did not learn the task
 
 
 def test_threshold_setting_resolves_per_task():
@@ -254,7 +254,7 @@ def test_flag_appears_in_the_table_with_a_footnote():
     assert "†" not in markdown_report(clean)
 
 
-# ------------------------------------------------------------------------------------- statistics (point 4)
+# ------------------------------------------------------------- statistics: paired differences, quantiles
 
 
 def test_bootstrap_is_deterministic_given_its_seed():

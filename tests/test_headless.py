@@ -1,4 +1,4 @@
-"""Headless rendering backend (issue 12, point 1): no GLFW/DISPLAY warning without a display, rendering kept.
+"""Headless rendering backend: no GLFW/DISPLAY warning without a display, rendering kept.
 
 Each case runs in a fresh interpreter, because dm_control picks its OpenGL backend once, on first import.
 """

@@ -1,4 +1,4 @@
-"""Hyperparameters validated by key, up front, for every entry point (issue 12, point 3)."""
+"""Hyperparameters validated by key, up front, for every entry point."""
 
 from __future__ import annotations
 

@@ -1,4 +1,4 @@
-"""The base algorithm's arguments with model-based training (issue 29, point 3): each works or is refused.
+"""The base algorithm's arguments with model-based training: each works or is refused.
 
 One test per argument family of the table in docs/learners.md ("Arguments of the base algorithm"): n-step
 returns, the replay buffer (class, kwargs, memory optimization), gSDE, the training schedule (``train_freq`` in

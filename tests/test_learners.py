@@ -1,4 +1,4 @@
-"""Model-based learning for every off-policy learner (issue 13): TD3WithModel, TQCWithModel, CrossQWithModel.
+"""Model-based learning for every off-policy learner: TD3WithModel, TQCWithModel, CrossQWithModel.
 
 The machinery is SACWithModel's (tests/test_sac_with_model.py, tests/test_resume.py); here: each learner learns
 with mixed batches and a filling synthetic buffer, saves and loads its ensemble, has an explicit signature with

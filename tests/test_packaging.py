@@ -1,4 +1,4 @@
-"""Packaging (issue 12, point 8): the wheel carries the zoo YAML, setuptools does not warn, extras are declared."""
+"""Packaging: the wheel carries the zoo YAML, setuptools does not warn, extras are declared."""
 
 from __future__ import annotations
 

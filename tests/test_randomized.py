@@ -1,4 +1,4 @@
-"""Domain randomization (issue 15, point 1): RandomizedEnv / ``make_env(..., randomize=...)``.
+"""Domain randomization: RandomizedEnv / ``make_env(..., randomize=...)``.
 
 The physics changes between episodes, equals (array for array, and first observation) a fixed-value env
 with the drawn values, seeding reproduces the draws, log-uniform draws are log-uniform, bad specs raise one

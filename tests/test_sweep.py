@@ -1,4 +1,4 @@
-"""The robustness sweep (issue 6): aggregation, JSONL store, errors, end-to-end runs, resume, backends."""
+"""The robustness sweep: aggregation, JSONL store, errors, end-to-end runs, resume, backends."""
 
 from __future__ import annotations
 

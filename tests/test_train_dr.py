@@ -1,4 +1,4 @@
-"""``python -m sb3_uduc train --randomize``: domain randomization from the command line (issue 15)."""
+"""``python -m sb3_uduc train --randomize``: domain randomization from the command line."""
 
 from __future__ import annotations
 
