@@ -24,9 +24,14 @@ import sys
 import time
 from collections.abc import Sequence
 from pathlib import Path
-from typing import Any
+from typing import TYPE_CHECKING, Any
 
 from sb3_uduc.allocator import tune_malloc_from_env
+
+if TYPE_CHECKING:
+    from sb3_uduc.evaluation.plan import SweepPlan
+    from sb3_uduc.evaluation.sweep import SweepResult
+    from sb3_uduc.evaluation.sweep_config import SweepConfig
 
 __all__ = ["build_parser", "main"]
 
@@ -290,6 +295,149 @@ def _report_only(args: argparse.Namespace, console: Any) -> int:
     return 0
 
 
+def _env_of_model(args: argparse.Namespace, console: Any) -> str | None:
+    """The env ID of the sweep: ``--env``, or for ``--model`` without it the env named in the run's files.
+
+    :param args: the parsed arguments
+    :param console: a :class:`rich.console.Console` (says where a found env came from)
+    :return: the env ID, or ``None`` (no ``--model``: the sweep trains on ``--task``)
+    :raises ValueError: ``--model`` whose env is found nowhere, or ``--env`` without ``--model``
+    """
+    from rich.markup import escape
+
+    from sb3_uduc.evaluation.saved_models import saved_env_id
+
+    env_id: str | None = args.env
+    if args.model is not None and env_id is None:
+        found = saved_env_id(args.model)
+        if found is None:
+            raise ValueError(
+                "--model needs --env (the environment it was trained on): no run files next to "
+                f"{args.model} name it (config.yml / results.json of `train`, <name>/args.yml of rl_zoo3, "
+                "../sweep.json of a sweep)"
+            )
+        env_id = found[0]
+        console.print(escape(f"--env {env_id} (from {found[1]})"))
+    if args.env is not None and args.model is None:
+        raise ValueError("--env is for --model; to train on a task use --task")
+    return env_id
+
+
+def _config_from_args(args: argparse.Namespace, console: Any) -> tuple[SweepConfig, SweepPlan, Path]:
+    """The sweep the command line asks for: its configuration, plan and results folder, all checked.
+
+    :param args: the parsed arguments
+    :param console: a :class:`rich.console.Console`
+    :return: ``(config, plan, results folder)``
+    :raises ValueError: (and the other errors :func:`main` reports with exit code 2) for bad input
+    """
+    from sb3_uduc.evaluation.backends import check_backend
+    from sb3_uduc.evaluation.plan import make_plan, sweep_fingerprint
+    from sb3_uduc.evaluation.sweep_config import make_config
+    from sb3_uduc.hyperparams import validate_hyperparams
+    from sb3_uduc.train import parse_hyperparams
+
+    env_id = _env_of_model(args, console)
+    dr_ranges = None
+    if args.dr_ranges is not None:
+        from sb3_uduc.evaluation.dr import parse_dr_items
+
+        dr_ranges = parse_dr_items(args.dr_ranges, where="--dr-ranges")
+    hyperparams = None
+    if args.hyperparams:
+        hyperparams = validate_hyperparams(parse_hyperparams(args.hyperparams), where="--hyperparams")
+    if args.seeds is not None and args.seeds < 1 and args.model is None:
+        raise ValueError(
+            f"--seeds is the number of training seeds and must be >= 1, got {args.seeds} "
+            f"(--seeds 3 trains seeds {args.seed_offset}..{args.seed_offset + 2}; --seed-offset sets the first)"
+        )
+    seeds = None if args.seeds is None else tuple(range(args.seed_offset, args.seed_offset + args.seeds))
+    cfg = make_config(
+        args.config,
+        task=args.task if env_id is None else env_id,
+        algos=args.algos,
+        seeds=seeds if args.model is None else (0,),
+        episodes=args.episodes,
+        grid_points=args.grid_points,
+        params=args.params,
+        timesteps=args.timesteps,
+        zoo_variant=args.variant,
+        hyperparams=hyperparams,
+        eval_seed=args.eval_seed,
+        range_convention=args.range_convention,
+        model_path=args.model,
+        model_class=args.model_class if args.model else None,
+        env_id=env_id,
+        nominal_episodes=args.nominal_episodes,
+        train_eval_freq=args.train_eval_freq,
+        train_eval_episodes=args.train_eval_episodes,
+        nominal_threshold=args.nominal_threshold,
+        alt_quantile=args.alt_quantile,
+        dr_ranges=dr_ranges,
+    )
+    plan = make_plan(cfg)
+    out = Path(args.out) if args.out else _default_out(cfg, sweep_fingerprint(plan))
+    if args.workers < 1:
+        raise ValueError(f"--workers must be >= 1, got {args.workers}")
+    check_backend(args.backend)  # Ray missing: one error, before the results folder exists
+    return cfg, plan, out
+
+
+def _print_plan(args: argparse.Namespace, cfg: SweepConfig, plan: SweepPlan, out: Path, console: Any) -> None:
+    """Print what the sweep will do: its size, backend and folder, the hyperparameters and the DR ranges."""
+    from rich.markup import escape
+
+    from sb3_uduc.evaluation.plan import effective_hyperparams, hyperparams_rich_table
+
+    what = "your model" if cfg.model_path else f"algos {' '.join(cfg.algos)}, seeds {list(cfg.seeds)}"
+    console.print(
+        f"[bold]eval sweep[/bold] {cfg.task}: {what}; {cfg.grid_points} values x "
+        f"{len(cfg.params) or 'all'} parameter(s), {cfg.episodes} episodes; backend {args.backend} "
+        f"({args.workers} workers); results in {escape(str(out))}"
+    )
+    if plan.train:
+        console.print(hyperparams_rich_table(effective_hyperparams(plan), plan.labels, list(cfg.hyperparams)))
+    if plan.dr_ranges is not None:
+        from sb3_uduc.evaluation.dr import describe_dr_ranges
+
+        console.print(
+            f"domain randomization ({' '.join(cfg.randomized_algos)}): trained on {plan.nominal_env_id} with "
+            f"new physics at every episode: {describe_dr_ranges(plan.dr_ranges)}; nominal returns, training "
+            "curves and tests on the fixed envs"
+        )
+
+
+def _print_outcome(result: SweepResult, out: Path, start: float, console: Any) -> int:
+    """Print the report and what finished or failed.
+
+    :param result: what :func:`~sb3_uduc.evaluation.sweep.run_sweep` did
+    :param out: the results folder
+    :param start: :func:`time.perf_counter` before the sweep
+    :param console: a :class:`rich.console.Console`
+    :return: the exit code: 0 when every cell finished, else 1
+    """
+    from rich.markup import escape
+
+    from sb3_uduc.evaluation.report_tables import print_report
+
+    if result.report is not None:
+        print_report(result.report, console)
+    console.print(
+        f"{result.n_done}/{result.n_cells} cells finished ({result.n_ran} in this run), "
+        f"wall time {time.perf_counter() - start:.0f} s. Files: {escape(str(out))}/" + ", ".join(result.files)
+    )
+    if result.failed:
+        console.print(
+            f"[red]{len(result.failed)} cell(s) failed; rerun the same command to retry them:[/red]"
+        )
+        for key, msg in result.failed[:10]:
+            console.print(escape(f"  {key}: {msg}"))
+    if not result.complete:
+        console.print(f"[yellow]sweep incomplete: rerun with --out {escape(str(out))} to resume[/yellow]")
+        return 1
+    return 0
+
+
 def main(argv: Sequence[str] | None = None) -> int:
     """Run the sweep from the command line.
 
@@ -310,97 +458,17 @@ def main(argv: Sequence[str] | None = None) -> int:
     if args.quick:
         args.config = "tiny"
     from sb3_uduc.evaluation.algorithms import UnknownAlgorithmError
-    from sb3_uduc.evaluation.backends import check_backend
-    from sb3_uduc.evaluation.plan import (
-        effective_hyperparams,
-        hyperparams_rich_table,
-        make_plan,
-        sweep_fingerprint,
-    )
     from sb3_uduc.evaluation.presets import UnknownPresetError
     from sb3_uduc.evaluation.results_folder import SweepLockedError, SweepMismatchError
-    from sb3_uduc.evaluation.saved_models import ModelEnvMismatchError, saved_env_id
+    from sb3_uduc.evaluation.saved_models import ModelEnvMismatchError
     from sb3_uduc.evaluation.sweep import run_sweep
-    from sb3_uduc.evaluation.sweep_config import make_config
-    from sb3_uduc.hyperparams import validate_hyperparams
-    from sb3_uduc.train import parse_hyperparams
 
     try:
-        env_id = args.env
-        if args.model is not None and env_id is None:
-            found = saved_env_id(args.model)
-            if found is None:
-                raise ValueError(
-                    "--model needs --env (the environment it was trained on): no run files next to "
-                    f"{args.model} name it (config.yml / results.json of `train`, <name>/args.yml of rl_zoo3, "
-                    "../sweep.json of a sweep)"
-                )
-            env_id = found[0]
-            console.print(escape(f"--env {env_id} (from {found[1]})"))
-        if args.env is not None and args.model is None:
-            raise ValueError("--env is for --model; to train on a task use --task")
-        dr_ranges = None
-        if args.dr_ranges is not None:
-            from sb3_uduc.evaluation.dr import parse_dr_items
-
-            dr_ranges = parse_dr_items(args.dr_ranges, where="--dr-ranges")
-        hyperparams = None
-        if args.hyperparams:
-            hyperparams = validate_hyperparams(parse_hyperparams(args.hyperparams), where="--hyperparams")
-        if args.seeds is not None and args.seeds < 1 and args.model is None:
-            raise ValueError(
-                f"--seeds is the number of training seeds and must be >= 1, got {args.seeds} "
-                f"(--seeds 3 trains seeds {args.seed_offset}..{args.seed_offset + 2}; --seed-offset sets the first)"
-            )
-        seeds = None if args.seeds is None else tuple(range(args.seed_offset, args.seed_offset + args.seeds))
-        cfg = make_config(
-            args.config,
-            task=args.task if env_id is None else env_id,
-            algos=args.algos,
-            seeds=seeds if args.model is None else (0,),
-            episodes=args.episodes,
-            grid_points=args.grid_points,
-            params=args.params,
-            timesteps=args.timesteps,
-            zoo_variant=args.variant,
-            hyperparams=hyperparams,
-            eval_seed=args.eval_seed,
-            range_convention=args.range_convention,
-            model_path=args.model,
-            model_class=args.model_class if args.model else None,
-            env_id=env_id,
-            nominal_episodes=args.nominal_episodes,
-            train_eval_freq=args.train_eval_freq,
-            train_eval_episodes=args.train_eval_episodes,
-            nominal_threshold=args.nominal_threshold,
-            alt_quantile=args.alt_quantile,
-            dr_ranges=dr_ranges,
-        )
-        plan = make_plan(cfg)
-        out = Path(args.out) if args.out else _default_out(cfg, sweep_fingerprint(plan))
-        if args.workers < 1:
-            raise ValueError(f"--workers must be >= 1, got {args.workers}")
-        check_backend(args.backend)  # Ray missing: one error, before the results folder exists
+        cfg, plan, out = _config_from_args(args, console)
     except (ValueError, UnknownAlgorithmError, UnknownPresetError, FileNotFoundError, ImportError) as exc:
         console.print(f"[red]error:[/red] {escape(str(exc))}")
         return 2
-
-    what = "your model" if cfg.model_path else f"algos {' '.join(cfg.algos)}, seeds {list(cfg.seeds)}"
-    console.print(
-        f"[bold]eval sweep[/bold] {cfg.task}: {what}; {cfg.grid_points} values x "
-        f"{len(cfg.params) or 'all'} parameter(s), {cfg.episodes} episodes; backend {args.backend} "
-        f"({args.workers} workers); results in {escape(str(out))}"
-    )
-    if plan.train:
-        console.print(hyperparams_rich_table(effective_hyperparams(plan), plan.labels, list(cfg.hyperparams)))
-    if plan.dr_ranges is not None:
-        from sb3_uduc.evaluation.dr import describe_dr_ranges
-
-        console.print(
-            f"domain randomization ({' '.join(cfg.randomized_algos)}): trained on {plan.nominal_env_id} with "
-            f"new physics at every episode: {describe_dr_ranges(plan.dr_ranges)}; nominal returns, training "
-            "curves and tests on the fixed envs"
-        )
+    _print_plan(args, cfg, plan, out, console)
     start = time.perf_counter()
     try:
         result = run_sweep(
@@ -416,21 +484,4 @@ def main(argv: Sequence[str] | None = None) -> int:
     except (SweepMismatchError, SweepLockedError, ModelEnvMismatchError, ImportError) as exc:
         console.print(f"[red]error:[/red] {escape(str(exc))}")
         return 2
-    from sb3_uduc.evaluation.report_tables import print_report
-
-    if result.report is not None:
-        print_report(result.report, console)
-    console.print(
-        f"{result.n_done}/{result.n_cells} cells finished ({result.n_ran} in this run), "
-        f"wall time {time.perf_counter() - start:.0f} s. Files: {escape(str(out))}/" + ", ".join(result.files)
-    )
-    if result.failed:
-        console.print(
-            f"[red]{len(result.failed)} cell(s) failed; rerun the same command to retry them:[/red]"
-        )
-        for key, msg in result.failed[:10]:
-            console.print(escape(f"  {key}: {msg}"))
-    if not result.complete:
-        console.print(f"[yellow]sweep incomplete: rerun with --out {escape(str(out))} to resume[/yellow]")
-        return 1
-    return 0
+    return _print_outcome(result, out, start, console)

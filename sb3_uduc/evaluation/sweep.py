@@ -188,10 +188,9 @@ def _run_locked(
     console: Any,
     start: float,
 ) -> SweepResult:
+    """The body of :func:`run_sweep` once ``out`` is locked: run the missing cells, then write the report."""
     from rich.markup import escape
-    from rich.progress import BarColumn, MofNCompleteColumn, Progress, TextColumn, TimeElapsedColumn
 
-    config = plan.config
     store = CellStore(out / "cells.jsonl")
     if store.repaired:
         console.print(
@@ -201,121 +200,214 @@ def _run_locked(
 
     todo_train = [k for k in plan.train if k not in store]
     todo_eval = [k for k in plan.evals if k not in store]
-    n_cells = len(plan.train) + len(plan.evals)
     failed: list[tuple[str, str]] = []
     interrupted = False
     n_ran = 0
     if todo_train or todo_eval:
-        engine = make_backend(backend, workers, ray_address)
-        capacity = engine.capacity
-        handles: dict[tuple[str, int], Any] = {}  # (algo, seed) -> model handle for remote workers
+        scheduler = _CellScheduler(plan, out, store, make_backend(backend, workers, ray_address), console)
+        scheduler.run(todo_train, todo_eval, max_cells, progress)
+        failed, interrupted, n_ran = scheduler.failed, scheduler.interrupted, scheduler.n_ran
+    return _sweep_result(plan, store, out, n_ran, failed, interrupted, start)
 
-        def model_source(algo: str, seed: int, rel: str) -> tuple[str, Any]:
-            """Absolute model path + cache key, and the handle for remote backends."""
-            if algo == USER_MODEL:
-                path = Path(rel)
-                key = plan_fp.get("model_sha256", str(path))
-            else:
-                path = out / rel
-                key = store.rows[f"train/{algo}/{seed}"].get("model_sha256", str(path))
-            if engine.return_bytes and (algo, seed) not in handles:
-                handles[(algo, seed)] = engine.put_model(path.read_bytes())
-            return str(path), (key, handles.get((algo, seed)))
 
-        plan_fp = sweep_fingerprint(plan) if config.model_path else {}
+def _progress_bars(console: Any, progress: bool) -> Any:
+    """The rich progress display of the training and evaluation cells (``progress=False``: disabled)."""
+    from rich.progress import BarColumn, MofNCompleteColumn, Progress, TextColumn, TimeElapsedColumn
 
-        def submit_eval(key: str) -> None:
-            payload = dict(plan.evals[key])
-            path, (mkey, handle) = model_source(payload["algo"], payload["seed"], payload["model_relpath"])
-            payload.update(model_path=path, model_key=mkey)
-            engine.submit(key, payload, handle)
+    return Progress(
+        TextColumn("{task.description}"),
+        BarColumn(),
+        MofNCompleteColumn(),
+        TimeElapsedColumn(),
+        console=console,
+        disable=not progress,
+        transient=False,
+    )
 
-        def train_done(algo: str, seed: int) -> bool:
-            return algo == USER_MODEL or f"train/{algo}/{seed}" in store
 
-        blocked: list[str] = []
-        progress_ctx = Progress(
-            TextColumn("{task.description}"),
-            BarColumn(),
-            MofNCompleteColumn(),
-            TimeElapsedColumn(),
-            console=console,
-            disable=not progress,
-            transient=False,
-        )
+class _CellScheduler:
+    """Runs a sweep's unfinished cells on a backend and appends each finished cell's row to the store.
+
+    Training cells go in seed-major order; an evaluation cell waits (``blocked``) until its training cell has
+    finished, and a ready evaluation goes before the next training cell, so that an interrupted sweep keeps
+    complete cells. At most ``engine.capacity`` cells are in flight.
+
+    :param plan: the sweep plan
+    :param out: results folder (locked)
+    :param store: the finished cells
+    :param engine: the backend (:func:`~sb3_uduc.evaluation.backends.make_backend`)
+    :param console: a :class:`rich.console.Console`
+    """
+
+    def __init__(self, plan: SweepPlan, out: Path, store: CellStore, engine: Any, console: Any) -> None:
+        self.plan = plan
+        self.out = out
+        self.store = store
+        self.engine = engine
+        self.console = console
+        self.capacity = engine.capacity
+        self.handles: dict[tuple[str, int], Any] = {}  # (algo, seed) -> model handle for remote workers
+        self.plan_fp = sweep_fingerprint(plan) if plan.config.model_path else {}
+        self.queue_train: list[str] = []
+        self.queue_eval: list[str] = []
+        self.blocked: list[str] = []
+        self.failed: list[tuple[str, str]] = []
+        self.interrupted = False
+        self.n_ran = 0
+        self.bar: Any = None
+        self.bar_train: Any = None
+        self.bar_eval: Any = None
+
+    def run(self, todo_train: list[str], todo_eval: list[str], max_cells: int | None, progress: bool) -> None:
+        """Run the cells until all have finished, ``max_cells`` have finished in this call, or Ctrl-C.
+
+        :param todo_train: the training cells without a row
+        :param todo_eval: the evaluation cells without a row
+        :param max_cells: stop after this many finished cells (``None``: no limit)
+        :param progress: show the progress display
+        """
+        from rich.markup import escape
+
+        plan = self.plan
+        progress_ctx = _progress_bars(self.console, progress)
         try:
             with progress_ctx as bar:
-                bar_train = bar.add_task(
+                self.bar = bar
+                self.bar_train = bar.add_task(
                     "training cells", total=len(plan.train), completed=len(plan.train) - len(todo_train)
                 )
-                bar_eval = bar.add_task(
+                self.bar_eval = bar.add_task(
                     "evaluation cells", total=len(plan.evals), completed=len(plan.evals) - len(todo_eval)
                 )
-                # Seed-major training order, so that a sweep stopped early holds whole seeds of every algorithm.
-                order = {k: i for i, k in enumerate(plan.train)}
-                queue_train = sorted(todo_train, key=lambda k: (plan.train[k]["seed"], order[k]))
-                queue_eval: list[str] = []
-                for key in todo_eval:
-                    p = plan.evals[key]
-                    (queue_eval if train_done(p["algo"], p["seed"]) else blocked).append(key)
-
-                def fill() -> None:
-                    # At most `capacity` cells in flight, a ready evaluation before the next training cell:
-                    # a finished model is evaluated at once, so an interrupted sweep keeps complete cells.
-                    while (queue_eval or queue_train) and (capacity is None or engine.pending() < capacity):
-                        if queue_eval:
-                            submit_eval(queue_eval.pop(0))
-                            continue
-                        key = queue_train.pop(0)
-                        payload = dict(plan.train[key])
-                        payload.update(
-                            model_path=str(out / payload["model_relpath"]), return_bytes=engine.return_bytes
-                        )
-                        engine.submit(key, payload)
-
-                fill()
-                while engine.pending():
-                    for key, row, error in engine.wait():
-                        if error is not None or row is None:
-                            failed.append((key, f"{type(error).__name__}: {error}"))
-                            console.print(
-                                f"[red]{escape(f'cell {key} failed: {type(error).__name__}: {error}')}[/red]"
-                            )
-                            continue
-                        if row["kind"] == "train":
-                            data = row.pop("model_bytes", None)
-                            if data is not None:
-                                atomic_write_bytes(out / row["model"], data)
-                                handles[(row["algo"], row["seed"])] = engine.put_model(data)
-                            store.append(row)
-                            bar.advance(bar_train)
-                            console.print(_train_line(key, row))
-                            ready = [
-                                k
-                                for k in blocked
-                                if plan.evals[k]["algo"] == row["algo"]
-                                and plan.evals[k]["seed"] == row["seed"]
-                            ]
-                            blocked = [k for k in blocked if k not in ready]
-                            queue_eval.extend(ready)
-                        else:
-                            store.append(row)
-                            bar.advance(bar_eval)
-                        n_ran += 1
-                        if max_cells is not None and n_ran >= max_cells:
-                            interrupted = True
-                            break
-                    if interrupted:
+                self._queue(todo_train, todo_eval)
+                self._fill()
+                while self.engine.pending():
+                    if self._collect(max_cells):
                         break
-                    fill()
+                    self._fill()
         except KeyboardInterrupt:
-            interrupted = True
-            console.print(f"[yellow]interrupted: rerun with --out {escape(str(out))} to resume[/yellow]")
+            self.interrupted = True
+            self.console.print(
+                f"[yellow]interrupted: rerun with --out {escape(str(self.out))} to resume[/yellow]"
+            )
         finally:
-            engine.shutdown(cancel=interrupted)
-        for key in blocked:
-            if not interrupted:
-                failed.append((key, "its training cell failed"))
+            self.engine.shutdown(cancel=self.interrupted)
+        for key in self.blocked:
+            if not self.interrupted:
+                self.failed.append((key, "its training cell failed"))
+
+    def _queue(self, todo_train: list[str], todo_eval: list[str]) -> None:
+        """Order the training cells seed-major and split the evaluation cells into ready and blocked ones."""
+        # Seed-major training order, so that a sweep stopped early holds whole seeds of every algorithm.
+        order = {k: i for i, k in enumerate(self.plan.train)}
+        self.queue_train = sorted(todo_train, key=lambda k: (self.plan.train[k]["seed"], order[k]))
+        for key in todo_eval:
+            p = self.plan.evals[key]
+            (self.queue_eval if self._train_done(p["algo"], p["seed"]) else self.blocked).append(key)
+
+    def _train_done(self, algo: str, seed: int) -> bool:
+        return algo == USER_MODEL or f"train/{algo}/{seed}" in self.store
+
+    def _model_source(self, algo: str, seed: int, rel: str) -> tuple[str, Any]:
+        """Absolute model path + cache key, and the handle for remote backends."""
+        if algo == USER_MODEL:
+            path = Path(rel)
+            key = self.plan_fp.get("model_sha256", str(path))
+        else:
+            path = self.out / rel
+            key = self.store.rows[f"train/{algo}/{seed}"].get("model_sha256", str(path))
+        if self.engine.return_bytes and (algo, seed) not in self.handles:
+            self.handles[(algo, seed)] = self.engine.put_model(path.read_bytes())
+        return str(path), (key, self.handles.get((algo, seed)))
+
+    def _submit_eval(self, key: str) -> None:
+        payload = dict(self.plan.evals[key])
+        path, (mkey, handle) = self._model_source(payload["algo"], payload["seed"], payload["model_relpath"])
+        payload.update(model_path=path, model_key=mkey)
+        self.engine.submit(key, payload, handle)
+
+    def _submit_train(self, key: str) -> None:
+        payload = dict(self.plan.train[key])
+        payload.update(
+            model_path=str(self.out / payload["model_relpath"]), return_bytes=self.engine.return_bytes
+        )
+        self.engine.submit(key, payload)
+
+    def _fill(self) -> None:
+        """Submit cells up to the backend's capacity, ready evaluations first."""
+        # A finished model is evaluated at once, so an interrupted sweep keeps complete cells.
+        while (self.queue_eval or self.queue_train) and (
+            self.capacity is None or self.engine.pending() < self.capacity
+        ):
+            if self.queue_eval:
+                self._submit_eval(self.queue_eval.pop(0))
+            else:
+                self._submit_train(self.queue_train.pop(0))
+
+    def _collect(self, max_cells: int | None) -> bool:
+        """Store the rows of the cells the backend reports finished.
+
+        :param max_cells: stop after this many finished cells in this call (``None``: no limit)
+        :return: whether ``max_cells`` was reached (the rest of this batch is not stored)
+        """
+        from rich.markup import escape
+
+        for key, row, error in self.engine.wait():
+            if error is not None or row is None:
+                self.failed.append((key, f"{type(error).__name__}: {error}"))
+                self.console.print(
+                    f"[red]{escape(f'cell {key} failed: {type(error).__name__}: {error}')}[/red]"
+                )
+                continue
+            if row["kind"] == "train":
+                self._store_training(key, row)
+            else:
+                self.store.append(row)
+                self.bar.advance(self.bar_eval)
+            self.n_ran += 1
+            if max_cells is not None and self.n_ran >= max_cells:
+                self.interrupted = True
+                return True
+        return False
+
+    def _store_training(self, key: str, row: dict[str, Any]) -> None:
+        """Save a finished training cell's model and row, and release the evaluations that waited for it."""
+        data = row.pop("model_bytes", None)
+        if data is not None:
+            atomic_write_bytes(self.out / row["model"], data)
+            self.handles[(row["algo"], row["seed"])] = self.engine.put_model(data)
+        self.store.append(row)
+        self.bar.advance(self.bar_train)
+        self.console.print(_train_line(key, row))
+        ready = [
+            k
+            for k in self.blocked
+            if self.plan.evals[k]["algo"] == row["algo"] and self.plan.evals[k]["seed"] == row["seed"]
+        ]
+        self.blocked = [k for k in self.blocked if k not in ready]
+        self.queue_eval.extend(ready)
+
+
+def _sweep_result(
+    plan: SweepPlan,
+    store: CellStore,
+    out: Path,
+    n_ran: int,
+    failed: list[tuple[str, str]],
+    interrupted: bool,
+    start: float,
+) -> SweepResult:
+    """Write the report of the finished cells and say what the run did.
+
+    :param plan: the sweep plan
+    :param store: the finished cells
+    :param out: results folder
+    :param n_ran: cells run in this call
+    :param failed: ``(cell key, error message)`` of the cells that failed
+    :param interrupted: whether the run stopped early
+    :param start: :func:`time.perf_counter` at the start of :func:`run_sweep`
+    :return: the result
+    """
     report = plan_report(plan, store)
     files = write_report(report, out)
     n_done = sum(1 for k in (*plan.train, *plan.evals) if k in store)
@@ -325,7 +417,7 @@ def _run_locked(
         auc=report.auc,
         labels=plan.labels,
         params=plan.params,
-        n_cells=n_cells,
+        n_cells=len(plan.train) + len(plan.evals),
         n_done=n_done,
         n_ran=n_ran,
         failed=failed,

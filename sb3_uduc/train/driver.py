@@ -59,24 +59,49 @@ def run(args: argparse.Namespace) -> dict[str, Any]:
     :param args: parsed :func:`build_parser` arguments
     :return: the results written to ``results.json``
     """
-    import torch
     from rich.console import Console
-    from rich.markup import escape
-    from rich.table import Table
-    from stable_baselines3.common.logger import configure
-
-    from sb3_uduc.evaluation.dr import describe_dr_ranges
 
     console = Console()
+    model, n_timesteps, run_dir = _build_run(args)
+    done = int(model.num_timesteps)
+    has_tb = _set_logger(model, run_dir, args.verbose)
+    resume_state: dict[str, Any] = (getattr(args, "resume_state", None) or {}) if done else {}
+    dr_ranges = getattr(args, "dr_ranges", None)
+    _print_start(console, args, n_timesteps, run_dir, done, dr_ranges, has_tb)
+    results, wall = _train_and_save(args, model, n_timesteps, run_dir, done, dr_ranges, resume_state)
+    _print_results(console, args, n_timesteps, run_dir, wall, results)
+    return results
+
+
+def _build_run(args: argparse.Namespace) -> tuple[Any, int, Any]:
+    """Check the arguments and build the model and run folder (new, or the ``--resume`` one).
+
+    :param args: parsed :func:`build_parser` arguments
+    :return: ``(model, env steps of the run, run folder)``
+    :raises TrainConfigError: for an invalid command line, zoo entry or env ID
+    """
+    import torch
+
     try:
         check_args(args)
         torch.set_num_threads(int(args.threads))
-        model, n_timesteps, run_dir = resume_run(args) if args.resume is not None else setup_run(args)
+        return resume_run(args) if args.resume is not None else setup_run(args)
     except (KeyError, ValueError, TypeError, FileNotFoundError, ImportError) as exc:
         msg = str(exc.args[0]) if isinstance(exc, KeyError) and exc.args else str(exc)
         raise TrainConfigError(msg) from exc
-    done = int(model.num_timesteps)
-    formats = ["stdout"] if args.verbose else []
+
+
+def _set_logger(model: Any, run_dir: Any, verbose: int) -> bool:
+    """Give ``model`` SB3's logger into ``run_dir``: stdout (``verbose``), tensorboard if installed, and csv.
+
+    :param model: the model
+    :param run_dir: the run folder
+    :param verbose: the ``--verbose`` level
+    :return: whether tensorboard is installed (and logged to)
+    """
+    from stable_baselines3.common.logger import configure
+
+    formats = ["stdout"] if verbose else []
     has_tb = importlib.util.find_spec("tensorboard") is not None
     if has_tb:
         formats.append("tensorboard")
@@ -84,8 +109,23 @@ def run(args: argparse.Namespace) -> dict[str, Any]:
     # progress.csv continues a resumed run's rows (SB3's csv format would truncate them)
     logger.output_formats.append(ContinuedCSVOutputFormat(str(run_dir / "progress.csv")))
     model.set_logger(logger)
-    resume_state: dict[str, Any] = (getattr(args, "resume_state", None) or {}) if done else {}
-    dr_ranges = getattr(args, "dr_ranges", None)
+    return has_tb
+
+
+def _print_start(
+    console: Any,
+    args: argparse.Namespace,
+    n_timesteps: int,
+    run_dir: Any,
+    done: int,
+    dr_ranges: Any,
+    has_tb: bool,
+) -> None:
+    """The first line of a run: learner, env, steps, variant, seed, folder, DR ranges, resume step."""
+    from rich.markup import escape
+
+    from sb3_uduc.evaluation.dr import describe_dr_ranges
+
     console.print(
         f"[bold]{args.algo}[/bold] on [cyan]{escape(args.env)}[/cyan] for {n_timesteps} steps "
         + escape(f"(variant {args.variant or 'paper'}, seed {args.seed}) -> {run_dir}")
@@ -93,6 +133,29 @@ def run(args: argparse.Namespace) -> dict[str, Any]:
         + (f"  [yellow]resumed at step {done}[/yellow]" if done else "")
         + ("" if has_tb else "  [dim](tensorboard not installed: csv logs only)[/dim]")
     )
+
+
+def _train_and_save(
+    args: argparse.Namespace,
+    model: Any,
+    n_timesteps: int,
+    run_dir: Any,
+    done: int,
+    dr_ranges: Any,
+    resume_state: dict[str, Any],
+) -> tuple[dict[str, Any], float]:
+    """Train to ``n_timesteps`` with checkpoints, then save the model (and buffer) and write ``results.json``.
+
+    :param args: parsed :func:`build_parser` arguments
+    :param model: the model
+    :param n_timesteps: env steps of the run
+    :param run_dir: the run folder
+    :param done: the step it was resumed at (0: not resumed)
+    :param dr_ranges: the domain randomization ranges (``None``: none)
+    :param resume_state: the resumed run's saved wall time and monitor episodes (empty: not resumed)
+    :return: ``(results, wall time of all parts of the run)``
+    :raises TrainInterrupted: on Ctrl-C, after a checkpoint was written
+    """
     save_freq = args.save_freq if args.save_freq is not None else max(1000, n_timesteps // 10)
     t0 = time.perf_counter() - float(resume_state.get("wall_time_s", 0.0))  # wall time over all parts
     checkpoint = RunCheckpoint(run_dir, save_freq, t0, int(resume_state.get("monitor_episodes", 0)))
@@ -119,8 +182,22 @@ def run(args: argparse.Namespace) -> dict[str, Any]:
         finally:
             signal.signal(signal.SIGINT, previous)
         raise TrainInterrupted(model.num_timesteps, run_dir) from None
-    timings: dict[str, float] = results["timings"]
+    return results, wall
 
+
+def _print_results(
+    console: Any,
+    args: argparse.Namespace,
+    n_timesteps: int,
+    run_dir: Any,
+    wall: float,
+    results: dict[str, Any],
+) -> None:
+    """The table at the end of a run: steps, wall time and its parts, the evaluation return, the folder."""
+    from rich.markup import escape
+    from rich.table import Table
+
+    timings: dict[str, float] = results["timings"]
     table = Table(title=escape(f"{args.algo} on {args.env}"))
     table.add_column("quantity")
     table.add_column("value", justify="right")
@@ -135,7 +212,6 @@ def run(args: argparse.Namespace) -> dict[str, Any]:
         )
     table.add_row("output", escape(str(run_dir)))
     console.print(table)
-    return results
 
 
 def _results(

@@ -83,8 +83,34 @@ def write_outputs(
     :param abl_results: ``(job, rewards)`` of the ablations' evaluation jobs
     :return: the summary: ``learned_params`` and ``robust_auc`` per method, ``ablations`` per ablation
     """
-    summary: dict[str, Any] = {"learned_params": {}, "robust_auc": {}, "ablations": {}}
-    # 1. learned parameters + mismatch heat map
+    learned_params = _write_learned_params(cfg, out, main_specs, models)
+    _write_training(out, train_results)
+    m_grid, l_grid, mismatch = _write_mismatch(cfg, out)
+    table = collect_rewards(eval_results)
+    _write_testing_curves(out, table)
+    summary: dict[str, Any] = {
+        "learned_params": learned_params,
+        "robust_auc": _write_robust_auc(cfg, out, main_specs, table),
+        "ablations": _write_ablations(cfg, out, abl, abl_results),
+    }
+    plot_figures(cfg, out, main_specs, models, m_grid, l_grid, mismatch, table, summary)
+    return summary
+
+
+def _write_learned_params(
+    cfg: StudyConfig,
+    out: Path,
+    main_specs: list[ModelSpec],
+    models: dict[tuple[ModelSpec, int], np.ndarray],
+) -> dict[str, dict[str, float]]:
+    """``learned_params.csv`` (every member of every model) and the members' spread per method.
+
+    :param cfg: study configuration
+    :param out: output folder
+    :param main_specs: the main comparison's models
+    :param models: ``(spec, seed)`` -> ``[B, 2]`` members' ``(pole_mass, pole_length)``
+    :return: method -> :func:`member_spread` averaged over seeds, plus ``mass_max_over_seeds``
+    """
     rows = []
     for (spec, seed), params in sorted(models.items(), key=lambda kv: (kv[0][0].key, kv[0][1])):
         for b, (mass, length) in enumerate(params):
@@ -99,11 +125,21 @@ def write_outputs(
                 }
             )
     _write_csv(out / "learned_params.csv", rows)
+    learned: dict[str, dict[str, float]] = {}
     for spec in main_specs:
         stats = [member_spread(models[(spec, s)]) for s in cfg.seeds]
-        summary["learned_params"][spec.method] = {
-            k: float(np.mean([st[k] for st in stats])) for k in stats[0]
-        } | {"mass_max_over_seeds": max(st["mass_max"] for st in stats)}
+        learned[spec.method] = {k: float(np.mean([st[k] for st in stats])) for k in stats[0]} | {
+            "mass_max_over_seeds": max(st["mass_max"] for st in stats)
+        }
+    return learned
+
+
+def _write_training(out: Path, train_results: list[dict[str, Any]]) -> None:
+    """``training_log.csv`` (every model update) and ``training_returns.csv`` (every training episode).
+
+    :param out: output folder
+    :param train_results: :func:`~sb3_uduc.experiments.cartpole.training.train_model` results
+    """
     _write_csv(out / "training_log.csv", (row for res in train_results for row in res["log"]))
     _write_csv(
         out / "training_returns.csv",
@@ -119,6 +155,15 @@ def write_outputs(
             for i, ret in enumerate(r["train_returns"])
         ),
     )
+
+
+def _write_mismatch(cfg: StudyConfig, out: Path) -> tuple[np.ndarray, np.ndarray, np.ndarray]:
+    """``mismatch.csv``: the model mismatch heat map over the test ranges of mass and length.
+
+    :param cfg: study configuration (``heatmap_points``, ``heatmap_samples``)
+    :param out: output folder
+    :return: ``(mass grid, length grid, mismatch [mass, length])``
+    """
     m_grid = np.geomspace(*TEST_RANGES["pole_mass"], cfg.heatmap_points)
     l_grid = np.geomspace(*TEST_RANGES["pole_length"], cfg.heatmap_points)
     mismatch = mismatch_map(m_grid, l_grid, cfg.heatmap_samples)
@@ -130,8 +175,17 @@ def write_outputs(
             for j, length in enumerate(l_grid)
         ),
     )
-    # 2. testing curves
-    table = collect_rewards(eval_results)
+    return m_grid, l_grid, mismatch
+
+
+def _write_testing_curves(
+    out: Path, table: dict[tuple[ModelSpec, str], dict[float, dict[int, list[float]]]]
+) -> None:
+    """``testing_curves.csv``: every test episode's return of the main comparison.
+
+    :param out: output folder
+    :param table: :func:`collect_rewards` of the main comparison's evaluation jobs
+    """
     _write_csv(
         out / "testing_curves.csv",
         (
@@ -150,21 +204,55 @@ def write_outputs(
             for k, r in enumerate(rewards)
         ),
     )
+
+
+def _write_robust_auc(
+    cfg: StudyConfig,
+    out: Path,
+    main_specs: list[ModelSpec],
+    table: dict[tuple[ModelSpec, str], dict[float, dict[int, list[float]]]],
+) -> dict[str, dict[str, Any]]:
+    """``robust_auc.csv``: the Robust-AUC of every method on every axis.
+
+    :param cfg: study configuration
+    :param out: output folder
+    :param main_specs: the main comparison's models
+    :param table: :func:`collect_rewards` of the main comparison's evaluation jobs
+    :return: method -> axis -> :func:`~sb3_uduc.experiments.cartpole.evaluation.auc_stats`
+    """
+    robust_auc: dict[str, dict[str, Any]] = {}
     auc_rows = []
     for spec in main_specs:
-        summary["robust_auc"][spec.method] = {}
+        robust_auc[spec.method] = {}
         for ax in AXES:
             st = auc_stats(table[(spec, ax)], cfg.seeds, float(cfg.episode_steps))
-            summary["robust_auc"][spec.method][ax] = st
+            robust_auc[spec.method][ax] = st
             auc_rows.append(
                 {"method": spec.method, "axis": ax, **{k: v for k, v in st.items() if k != "per_seed"}}
             )
     _write_csv(out / "robust_auc.csv", auc_rows)
-    # 3. ablations
+    return robust_auc
+
+
+def _write_ablations(
+    cfg: StudyConfig,
+    out: Path,
+    abl: dict[str, list[tuple[float, ModelSpec]]],
+    abl_results: list[tuple[Any, Any]],
+) -> dict[str, list[dict[str, Any]]]:
+    """``ablations.csv``: each ablation setting's Robust-AUC per seed, and their means.
+
+    :param cfg: study configuration
+    :param out: output folder
+    :param abl: ablation name -> ``(setting, spec)`` pairs
+    :param abl_results: ``(job, rewards)`` of the ablations' evaluation jobs
+    :return: ablation name -> one entry per setting (mean Robust-AUC over the ablation seeds)
+    """
     abl_table = collect_rewards(abl_results)
+    ablations: dict[str, list[dict[str, Any]]] = {}
     abl_rows = []
     for name, entries in abl.items():
-        summary["ablations"][name] = []
+        ablations[name] = []
         for x, spec in entries:
             per_seed = []
             for seed in cfg.ablation_seeds:
@@ -189,7 +277,7 @@ def write_outputs(
                     }
                 )
             arr = np.array(per_seed)
-            summary["ablations"][name].append(
+            ablations[name].append(
                 {
                     "setting": x,
                     "model": spec.key,
@@ -199,8 +287,7 @@ def write_outputs(
                 }
             )
     _write_csv(out / "ablations.csv", abl_rows)
-    plot_figures(cfg, out, main_specs, models, m_grid, l_grid, mismatch, table, summary)
-    return summary
+    return ablations
 
 
 def print_summary(console: Any, summary: dict[str, Any], out: Path) -> None:
