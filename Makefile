@@ -41,8 +41,13 @@ install:
 	$(PIP) install torch==2.13.0 $(if $(TORCH_INDEX_URL),--index-url $(TORCH_INDEX_URL))
 	$(PIP) install -e ".[dev]" -c constraints.txt
 
+# Per-test time limit (pytest-timeout, fixture setup included) of the test targets, in seconds. The slowest
+# tests of `make test` take well under 60 s on an idle 2-core machine (`--durations=20` lists them); 300 s leaves
+# about 5x for a loaded machine and still stops a hung test within minutes. The slow tests have no limit.
+TEST_TIMEOUT ?= 300
+
 test:
-	$(PY) -m pytest -m "not slow" -x -q --timeout=900 --durations=20
+	$(PY) -m pytest -m "not slow" -x -q --timeout=$(TEST_TIMEOUT) --durations=20
 
 test-slow:
 	$(PY) -m pytest -m slow -q
@@ -52,18 +57,18 @@ test-slow:
 test-ray:
 	$(PIP) install -e ".[ray]" -c constraints.txt
 	$(PY) -c "import ray"  # the test below would only be skipped without it
-	$(PY) -m pytest tests/test_sweep.py -k ray -q -rs --timeout=900
+	$(PY) -m pytest tests/test_sweep.py -k ray -q -rs --timeout=$(TEST_TIMEOUT)
 
 # The rliable aggregate of the sweep (the [stats] extra; its tests are skipped without it).
 test-stats:
 	$(PIP) install -e ".[stats]" -c constraints.txt
 	$(PY) -c "import rliable.library"  # the tests below would only be skipped without it
-	$(PY) -m pytest tests/test_rliable_stats.py -q -rs --timeout=900
+	$(PY) -m pytest tests/test_rliable_stats.py -q -rs --timeout=$(TEST_TIMEOUT)
 
 # The device-parametrized tests (networks, ensembles, buffers, the fast SAC update; tests/conftest.py) on CUDA
 # only; stops with one line where torch sees no CUDA device. Needs a CUDA build of torch (docs/install.md).
 test-gpu:
-	SB3_UDUC_REQUIRE_CUDA=1 $(PY) -m pytest -m device -q -x --timeout=900
+	SB3_UDUC_REQUIRE_CUDA=1 $(PY) -m pytest -m device -q -x --timeout=$(TEST_TIMEOUT)
 
 lint:
 	$(PY) -m ruff check sb3_uduc tests benchmarks tools
