@@ -45,8 +45,9 @@ shrinks when another process competes for the core; ``benchmarks/sac_update.py``
 BENCHMARKS.md, "Fast SAC update").
 
 Supported: :class:`~stable_baselines3.sac.policies.SACPolicy` (``MlpPolicy``) with SB3's ``Actor`` and
-``ContinuousCritic``, a parameter-free :class:`~stable_baselines3.common.torch_layers.FlattenExtractor`
-(``share_features_extractor`` either way), Linear/ReLU networks of any depth and width, any ``n_critics``,
+``ContinuousCritic`` (or their LayerNorm versions of :mod:`sb3_uduc.policies`), a parameter-free
+:class:`~stable_baselines3.common.torch_layers.FlattenExtractor` (``share_features_extractor`` either way),
+Linear(/LayerNorm)/ReLU networks of any depth and width, any ``n_critics``, ``actor_update_interval``,
 ``use_sde=False``, automatic or fixed ``ent_coef``, and replay buffers whose
 ``sample(batch_size, env=algo._vec_normalize_env)`` returns ``ReplayBufferSamples``. :func:`supports_fast_update`
 says why anything else (gSDE, CNN or other extractors with parameters, other activations) is not supported;
