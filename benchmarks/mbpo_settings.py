@@ -37,7 +37,10 @@ SETTINGS: dict[str, tuple[str, dict[str, Any]]] = {
     "rr0.2": ("real_ratio 0.2", {"real_ratio": 0.2}),
     "rr0.5": ("real_ratio 0.5", {"real_ratio": 0.5}),
     "h1to5": ("rollout length 1 -> 5 over epochs 1-10", {"rollout_schedule": [1, 10, 1, 5]}),
-    # the learner's candidates (issue "A learner that stands in every seed")
+    # the learner's candidates (issue "A learner that stands in every seed"), against base-now: the entry run
+    # with the current code (the sample-efficiency runs are from older code and do not reproduce; seeds 1 and 2
+    # come from benchmarks/seed_diagnosis.py's runs, same code and evaluation, cut at --steps)
+    "base-now": ("the CPU entry, current code", {}),
     "ln-critic": (
         "LayerNorm in the critics",
         {"policy_kwargs": {"net_arch": [256, 256], "critic_layer_norm": True}},
@@ -68,6 +71,13 @@ def report(out: Path, baseline: Path, steps: int, console: Console) -> None:
     """
     runs = [r for r in load_runs(out / "runs.jsonl") if r["learner"] in SETTINGS]
     base = [dict(r, learner="base") for r in load_runs(baseline) if r["learner"] == "nll"]
+    diagnosis = baseline.parent.parent / "seed_diagnosis" / "runs.jsonl"  # the same entry, current code
+    done_now = {int(r["seed"]) for r in runs if r["learner"] == "base-now"}
+    runs += [
+        dict(r, learner="base-now")
+        for r in load_runs(diagnosis)
+        if r["learner"] == "nll" and not r.get("overrides") and int(r["seed"]) not in done_now
+    ]
     seeds = sorted({int(r["seed"]) for r in runs})
     runs += [r for r in base if int(r["seed"]) in seeds]
     summary: dict[str, Any] = {}

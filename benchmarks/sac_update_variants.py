@@ -11,7 +11,6 @@ of each variant's time relative to ``base`` in the same round (the VM drifts up 
 from __future__ import annotations
 
 import argparse
-import copy
 import json
 import os
 import random
