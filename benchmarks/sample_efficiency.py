@@ -60,6 +60,20 @@ LABELS: dict[str, str] = {
 }
 EVAL_SEED_BASE = 10_000
 
+#: Published results at 20k env steps (means over seeds of the authors' per-seed files; BRO at 25k), drawn as
+#: marks on the figure: SAC, DreamerV3 and DHMBPO from 4kubo/erl_lib results/main/dmc, BRO (UTD 10) from the
+#: SimbaV2 repository's results/baseline/bro_utd10.csv, MR.Q from facebookresearch/MRQ.
+ANCHORS_20K: dict[str, dict[str, tuple[float, int]]] = {
+    "UDUC/WalkerStand-v0": {
+        "SAC": (381, 20_000), "DreamerV3": (433, 20_000), "MR.Q": (144, 20_000), "BRO": (886, 25_000),
+        "DHMBPO": (889, 20_000),
+    },
+    "UDUC/WalkerWalk-v0": {
+        "SAC": (152, 20_000), "DreamerV3": (174, 20_000), "MR.Q": (30, 20_000), "BRO": (747, 25_000),
+        "DHMBPO": (590, 20_000),
+    },
+}  # fmt: skip
+
 
 class SeededEvalCallback(BaseCallback):
     """Every ``eval_freq`` env steps: ``n_episodes`` deterministic episodes, episode ``i`` reset with seed
@@ -289,11 +303,18 @@ def report(out: Path, console: Console) -> None:
     learners = [n for n in LEARNERS if any(r["learner"] == n for r in runs)]
     with (out / "curves.csv").open("w", newline="") as fh:
         writer = csv.writer(fh)
-        writer.writerow(["learner", "seed", "timesteps", "mean_return", "median_return"])
+        writer.writerow(["env", "learner", "seed", "timesteps", "median_return", "mean_return"])
         for run in sorted(runs, key=lambda r: (LEARNERS.index(r["learner"]), r["seed"])):
             for t, rets in zip(run["timesteps"], run["returns"], strict=True):
                 writer.writerow(
-                    [run["learner"], run["seed"], t, f"{np.mean(rets):.2f}", f"{np.median(rets):.2f}"]
+                    [
+                        run["env"],
+                        run["learner"],
+                        run["seed"],
+                        t,
+                        f"{np.median(rets):.2f}",
+                        f"{np.mean(rets):.2f}",
+                    ]
                 )
     summary: dict[str, Any] = {}
     for name in learners:
@@ -312,7 +333,12 @@ def report(out: Path, console: Console) -> None:
         }
     (out / "summary.json").write_text(json.dumps(summary, indent=2))
     (out / "table.md").write_text(markdown_table(summary, runs))
-    plot(summary, out / "sample_efficiency.png", f"{runs[0]['env']} ({runs[0]['variant']} config)")
+    plot(
+        summary,
+        out / "sample_efficiency.png",
+        f"{runs[0]['env']} ({runs[0]['variant']} config)",
+        ANCHORS_20K.get(runs[0]["env"], {}),
+    )
     table = Table(title="evaluation return: median over seeds of the mean over episodes")
     table.add_column("env steps", justify="right")
     for name in learners:
@@ -370,12 +396,15 @@ def markdown_table(summary: dict[str, Any], runs: list[dict[str, Any]]) -> str:
     return "\n".join(lines) + "\n"
 
 
-def plot(summary: dict[str, Any], path: Path, title: str) -> None:
-    """Median and IQR over seeds of the evaluation return vs env steps.
+def plot(
+    summary: dict[str, Any], path: Path, title: str, anchors: dict[str, tuple[float, int]] | None = None
+) -> None:
+    """Median and IQR over seeds of the evaluation return vs env steps, with published results as marks.
 
     :param summary: as written to ``summary.json``
     :param path: PNG path
     :param title: figure title
+    :param anchors: label -> (return, env steps) of published results (:data:`ANCHORS_20K`)
     """
     import matplotlib
 
@@ -387,6 +416,11 @@ def plot(summary: dict[str, Any], path: Path, title: str) -> None:
         t = np.array(s["timesteps"])
         ax.plot(t, s["median"], marker="o", ms=3, label=f"{LABELS.get(name, name)} (n={len(s['seeds'])})")
         ax.fill_between(t, s["q25"], s["q75"], alpha=0.2)
+    for label, (value, steps) in (anchors or {}).items():
+        ax.plot([steps], [value], marker="_", ms=14, mew=2, color="0.3")
+        ax.annotate(
+            label, (steps, value), xytext=(6, -3), textcoords="offset points", fontsize=7, color="0.3"
+        )
     ax.set_xlabel("env steps")
     ax.set_ylabel("evaluation return (median, IQR over seeds)")
     ax.set_title(title, fontsize=9)
