@@ -278,3 +278,34 @@ def test_model_updates_log_holdout_r2_per_observation_group():
     assert "holdout_r2_reward" in stats
     assert model.logger.name_to_value["model/holdout_r2"] == stats["holdout_r2"]
     assert stats["holdout_r2"] <= 1.0
+
+
+def test_zip_without_the_learner_candidate_options_loads(tmp_path):
+    """A zip written before ``actor_update_interval``, ``reset_interval`` and the LayerNorm policy existed (its
+    data has none of their keys) loads with their defaults and trains as before."""
+    import json
+    import zipfile
+
+    model = _tiny()
+    model.learn(60)
+    path = tmp_path / "new.zip"
+    model.save(path)
+    old = tmp_path / "old.zip"
+    with zipfile.ZipFile(path) as src, zipfile.ZipFile(old, "w") as dst:
+        for item in src.infolist():
+            raw = src.read(item.filename)
+            if item.filename == "data":
+                data = json.loads(raw)
+                for key in ("actor_update_interval", "reset_interval", "_n_resets"):
+                    data.pop(key, None)
+                raw = json.dumps(data).encode()
+            dst.writestr(item, raw)
+    loaded = SACWithModel.load(old)
+    assert loaded.actor_update_interval == 1 and loaded.reset_interval is None
+    assert type(loaded.policy).__module__ == "stable_baselines3.sac.policies"
+    obs = np.zeros((1, 3), np.float32)
+    np.testing.assert_array_equal(
+        loaded.predict(obs, deterministic=True)[0], model.predict(obs, deterministic=True)[0]
+    )
+    loaded.set_env(model.get_env())
+    loaded.learn(10, reset_num_timesteps=False)
