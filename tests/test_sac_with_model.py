@@ -12,6 +12,7 @@ from stable_baselines3.common.callbacks import BaseCallback, CallbackList
 
 from sb3_uduc.buffers import MixedReplaySampler, ModelReplayBuffer
 from sb3_uduc.callbacks import ModelRolloutCallback, rollout_length
+from sb3_uduc.dynamics.losses import NLL
 from sb3_uduc.envs.cartpole import cartpole_terminated
 from sb3_uduc.sac_with_model import SACWithModel, UnknownOptionError
 
@@ -233,11 +234,11 @@ def test_paper_defaults_for_a_suite_id():
     assert model.gradient_steps == 20 and model.target_update_interval == 4 and model.batch_size == 256
     assert model.policy_kwargs["net_arch"] == {"pi": [1024, 1024], "qf": [1024, 1024]}
     assert model.target_entropy == -3.0 and model.model_train_freq == 250 and model.rollouts_per_step == 400
-    assert model.trainer.reg_coef == pytest.approx(0.01) and model.trainer.loss == "uduc"
+    assert model.trainer.reg_coef == pytest.approx(0.01) and model.trainer.loss_name == "uduc"
     assert model.ent_coef_optimizer.param_groups[0]["lr"] == pytest.approx(3e-3)
     assert model.synthetic_buffer.buffer_size == 400 * 1000  # retain 1 epoch of 1000 steps x 400 rollouts x 1
     nll = SACWithModel("UDUC/WalkerStand-v0", model_loss="nll", buffer_size=1000, zoo_variant="cpu")
-    assert nll.trainer.loss == "nll" and nll.trainer.reg_coef == 0.0 and nll.gradient_steps == 10
+    assert nll.trainer.loss == NLL() and nll.trainer.reg_coef == 0.0 and nll.gradient_steps == 10
 
 
 def test_ent_coef_lr_survives_train():

@@ -1,5 +1,7 @@
 """Dynamics models: the vectorized probabilistic ensemble, its losses (NLL, L2, FDIV, UDUC) and trainer.
 
+The losses are objects (:class:`NLL`, :class:`L2`, :class:`FDIV`, :class:`UDUC`, registered by name in
+:data:`LOSSES`; :func:`build_loss` makes one from the flat options ``loss="uduc", reg_coef=..., uduc_tau=...``).
 The cart-pole study's physics-parameter ensemble lives beside them in
 :mod:`sb3_uduc.dynamics.physics_ensemble` and :mod:`sb3_uduc.dynamics.physics_trainer` (not imported here).
 """
@@ -7,20 +9,48 @@ The cart-pole study's physics-parameter ensemble lives beside them in
 from __future__ import annotations
 
 from sb3_uduc.dynamics.ensemble import ProbabilisticEnsemble
-from sb3_uduc.dynamics.losses import LOSS_NAMES, fdiv_regularizer, gaussian_nll, l2_penalty, uduc_loss
+from sb3_uduc.dynamics.losses import (
+    FDIV,
+    L2,
+    LOSS_NAMES,
+    LOSSES,
+    NLL,
+    UDUC,
+    Loss,
+    LossModel,
+    LossSettingError,
+    LossTerms,
+    fdiv_regularizer,
+    gaussian_nll,
+    l2_penalty,
+    loss_class,
+    uduc_loss,
+)
+from sb3_uduc.dynamics.objective import build_loss
 from sb3_uduc.dynamics.reg_coef import DEFAULT_REG_COEF, FALLBACK_REG_COEF, default_reg_coef
 from sb3_uduc.dynamics.trainer import EnsembleTrainer, NonFiniteLossError
 
 __all__ = [
     "DEFAULT_REG_COEF",
     "FALLBACK_REG_COEF",
+    "FDIV",
+    "L2",
+    "LOSSES",
     "LOSS_NAMES",
+    "NLL",
+    "UDUC",
     "EnsembleTrainer",
+    "Loss",
+    "LossModel",
+    "LossSettingError",
+    "LossTerms",
     "NonFiniteLossError",
     "ProbabilisticEnsemble",
+    "build_loss",
     "default_reg_coef",
     "fdiv_regularizer",
     "gaussian_nll",
     "l2_penalty",
+    "loss_class",
     "uduc_loss",
 ]

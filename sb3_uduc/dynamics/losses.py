@@ -5,17 +5,22 @@ ensemble can use them: the neural :class:`~sb3_uduc.dynamics.ensemble.Probabilis
 physics-parameter ensemble with a fixed log-variance (the cart-pole study). Nothing here reduces over the
 member axis: the caller decides how per-member losses are combined (the trainer sums them, so each member's
 gradient does not depend on the ensemble size).
+
+The loss objects (:class:`NLL`, :class:`L2`, :class:`FDIV`, :class:`UDUC`) hold a loss's settings, check
+them, and compute its terms on any model that provides the small :class:`LossModel` protocol; :data:`LOSSES`
+maps the names used in YAML and on the command line to them. Adding a loss is one class and one
+:data:`LOSSES` entry here.
 """
 
 from __future__ import annotations
 
-from collections.abc import Iterable
+import math
+from collections.abc import Callable, Iterable, Mapping
+from dataclasses import dataclass
+from typing import Any, ClassVar, Protocol, TypeVar
 
 import torch
 from torch import Tensor
-
-#: Names accepted by :class:`~sb3_uduc.dynamics.trainer.EnsembleTrainer` (``loss=...``).
-LOSS_NAMES: tuple[str, ...] = ("nll", "l2", "fdiv", "uduc")
 
 #: Accepted values of the ``reduction`` argument (reduction over the output dimension ``D``).
 REDUCTIONS: tuple[str, ...] = ("mean", "sum")
@@ -239,3 +244,316 @@ def fdiv_regularizer(means: Tensor, reduction: str = "mean", squash: str = "tanh
     dist = _reduce(diff.square(), reduction).mean(dim=-1)  # [k, j]
     eye = torch.eye(n_members, dtype=torch.bool, device=means.device)
     return torch.logsumexp((-dist).masked_fill(eye, float("-inf")), dim=1)
+
+
+# ---------------------------------------------------------------------- loss objects
+_In_contra = TypeVar("_In_contra", contravariant=True)
+_In = TypeVar("_In")
+
+
+class LossModel(Protocol[_In_contra]):
+    """What a loss object needs from the model it trains, on the model's own kind of inputs.
+
+    The neural ensemble's inputs are normalized ``[N, in]`` or ``[B, N, in]`` tensors
+    (:class:`~sb3_uduc.dynamics.objective.NetworkLossModel`), the cart-pole physics ensemble's are
+    ``(obs, actions)`` pairs (:class:`~sb3_uduc.dynamics.physics_trainer.PhysicsLossModel`). A model needs only
+    the methods of the losses it is trained with: every loss calls :meth:`member_predictions`, UDUC
+    :meth:`target_samples`, L2 :meth:`member_parameters`, FDIV :meth:`probe_means`.
+    """
+
+    def member_predictions(self, inputs: _In_contra) -> tuple[Tensor, Tensor]:
+        """Every member's mean ``[B, N, D]`` and log-variance (broadcastable to it) at the rows.
+
+        :param inputs: the mini-batch's inputs
+        :return: ``(mean, logvar)``, with gradient
+        """
+        ...
+
+    def target_samples(self, inputs: _In_contra, generator: torch.Generator) -> Tensor:
+        """One sample of every target member at the rows, without gradient (UDUC's negatives).
+
+        :param inputs: the mini-batch's inputs
+        :param generator: random generator of the samples
+        :return: ``[J, N, D]`` (rows shared by all members) or ``[J, B, N, D]`` (each member its rows)
+        """
+        ...
+
+    def member_parameters(self) -> Iterable[Tensor]:
+        """The weights the L2 penalty measures.
+
+        :return: tensors with the member on their leading dimension
+        """
+        ...
+
+    def probe_means(self, inputs: _In_contra, scale: float, generator: torch.Generator) -> Tensor:
+        """Every member's means at random inputs of the given scale (FDIV's points, as many as the rows).
+
+        :param inputs: the mini-batch's inputs (their number of rows and device)
+        :param scale: std of the random inputs, in the model's normalized input units
+        :param generator: random generator of the inputs
+        :return: ``[B, M, D]``
+        """
+        ...
+
+
+@dataclass(frozen=True)
+class LossTerms:
+    """One mini-batch's loss terms per member; the trainer reduces them over rows and members.
+
+    :param per_row: the row-wise loss ``[B, N]`` (with gradient), averaged over rows by the trainer
+    :param nll: its Gaussian-NLL part ``L_PE(s')`` ``[B, N]``, detached (logged)
+    :param member_term: a per-member addend ``[B]`` after the row average (``coef`` times the L2 or FDIV
+        regularizer), or ``0.0``
+    :param regularizer: the regularizer without ``coef``, detached: per row ``[B, N]`` (UDUC), per member
+        ``[B]`` (L2, FDIV) or ``None`` (NLL)
+    """
+
+    per_row: Tensor
+    nll: Tensor
+    member_term: Tensor | float = 0.0
+    regularizer: Tensor | None = None
+
+
+class LossSettingError(ValueError):
+    """An invalid loss setting; :attr:`field` names it, so that a builder can name the flat option instead.
+
+    :param field: the loss object's field (``"coef"``, ``"tau"``, ...)
+    :param message: what is wrong, with the valid values
+    """
+
+    def __init__(self, field: str, message: str) -> None:
+        super().__init__(message)
+        self.field = field
+
+
+@dataclass(frozen=True, kw_only=True)
+class Loss:
+    """A training loss of a probabilistic ensemble with its settings (base class of the :data:`LOSSES`).
+
+    A subclass sets :attr:`name`, declares its settings as fields with defaults (``UDUC()`` is a valid loss),
+    maps the flat keyword options that set them in :attr:`flat_options`, checks them in :meth:`check` and
+    computes its terms in :meth:`terms`. Instances are frozen and compare by value.
+
+    :param coef: regularization coefficient ``lambda`` (finite, >= 0); each class's default is Table 5's
+        per-loss median (:data:`~sb3_uduc.dynamics.reg_coef.FALLBACK_REG_COEF`)
+    :param reduction: reduction of the NLL over output dims, ``"mean"`` (default) or ``"sum"`` (Eq. 1
+        literally); it sets the scale of ``L_PE`` (and so UDUC's effective temperature)
+    """
+
+    #: the name in YAML, on the command line and in :data:`LOSSES`
+    name: ClassVar[str] = ""
+    #: flat keyword option (the spelling of ``EnsembleTrainer``, the learners and YAML) -> field
+    flat_options: ClassVar[Mapping[str, str]] = {"reg_coef": "coef", "nll_reduction": "reduction"}
+
+    coef: float = 0.0
+    reduction: str = "mean"
+
+    def __post_init__(self) -> None:
+        self.check()
+
+    def check(self) -> None:
+        """Check (and convert to float or bool) the settings; a subclass extends it.
+
+        :raises LossSettingError: naming the field and its valid values
+        """
+        self._number("coef", lambda v: v >= 0, "a finite number >= 0")
+        if self.reduction not in REDUCTIONS:
+            raise LossSettingError(
+                "reduction", f"unknown reduction {self.reduction!r}; valid choices: {', '.join(REDUCTIONS)}"
+            )
+
+    def _number(self, field: str, ok: Callable[[float], bool], expected: str) -> None:
+        """Check a numeric field with ``ok`` and store it as a float (numpy and torch scalars are accepted)."""
+        value = getattr(self, field)
+        try:
+            number = math.nan if isinstance(value, (bool, str)) else float(value)
+        except (TypeError, ValueError):
+            number = math.nan
+        if not (math.isfinite(number) and ok(number)):
+            raise LossSettingError(field, f"{self.name} {field} must be {expected}, got {value!r}")
+        object.__setattr__(self, field, number)
+
+    def terms(
+        self, model: LossModel[_In], inputs: _In, target: Tensor, generator: torch.Generator
+    ) -> LossTerms:
+        """The loss terms of one mini-batch.
+
+        :param model: the model being trained (see :class:`LossModel`)
+        :param inputs: the mini-batch's inputs, as ``model`` takes them
+        :param target: targets ``[B, N, D]`` or ``[N, D]`` (shared by all members), in the model's output units
+        :param generator: random generator of the loss's samples (UDUC's negatives, FDIV's inputs)
+        :return: the terms
+        """
+        raise NotImplementedError
+
+    def options(self) -> dict[str, Any]:
+        """The flat keyword options that build this loss again (``build_loss(**loss.options())``).
+
+        :return: ``{"loss": name, "reg_coef": ..., "nll_reduction": ..., ...}``
+        """
+        return {"loss": self.name, **{flat: getattr(self, f) for flat, f in self.flat_options.items()}}
+
+    def _nll(self, model: LossModel[_In], inputs: _In, target: Tensor) -> Tensor:
+        mean, logvar = model.member_predictions(inputs)
+        return gaussian_nll(mean, logvar, target, self.reduction)
+
+
+@dataclass(frozen=True, kw_only=True)
+class NLL(Loss):
+    """Plain MBPO: the Gaussian NLL of Eq. 1 alone.
+
+    :param coef: must be 0 (there is no regularizer; the field lets a flat ``reg_coef=0`` apply to every loss)
+    :param reduction: see :class:`Loss`
+    """
+
+    name: ClassVar[str] = "nll"
+
+    def check(self) -> None:
+        """See :meth:`Loss.check`; the coefficient must be 0."""
+        super().check()
+        if self.coef != 0:
+            raise LossSettingError(
+                "coef", f"'nll' has no regularizer; its coefficient must be 0, got {self.coef}"
+            )
+
+    def terms(
+        self, model: LossModel[_In], inputs: _In, target: Tensor, generator: torch.Generator
+    ) -> LossTerms:
+        """See :meth:`Loss.terms` (the generator is not used)."""
+        per_row = self._nll(model, inputs, target)
+        return LossTerms(per_row, per_row.detach())
+
+
+@dataclass(frozen=True, kw_only=True)
+class L2(Loss):
+    """NLL + ``coef * ||theta_b||``: the Euclidean norm (not its square) of member ``b``'s weights and biases.
+
+    :param coef: see :class:`Loss` (default 1e-2)
+    :param reduction: see :class:`Loss`
+    """
+
+    name: ClassVar[str] = "l2"
+
+    coef: float = 1e-2
+
+    def terms(
+        self, model: LossModel[_In], inputs: _In, target: Tensor, generator: torch.Generator
+    ) -> LossTerms:
+        """See :meth:`Loss.terms` (the generator is not used)."""
+        per_row = self._nll(model, inputs, target)
+        reg = l2_penalty(model.member_parameters(), per_member=True)
+        return LossTerms(per_row, per_row.detach(), self.coef * reg, reg.detach())
+
+
+@dataclass(frozen=True, kw_only=True)
+class FDIV(Loss):
+    """NLL + ``coef * fdiv_regularizer`` on the members' means at widened random inputs (Tiulpin & Blaschko).
+
+    :param coef: see :class:`Loss` (default 1e-3)
+    :param reduction: see :class:`Loss` (also the reduction of FDIV's distance over output dims)
+    :param noise_scale: the inputs are drawn from ``N(0, noise_scale^2)`` in normalized units, i.e. around the
+        data's mean with ``noise_scale`` times its std (finite, >= 0)
+    :param squash: map applied to the (standardized) means before the distance: ``"tanh"`` (bounded, the
+        default) or ``"none"`` (the raw means; unbounded below, see :func:`fdiv_regularizer`)
+    """
+
+    name: ClassVar[str] = "fdiv"
+    flat_options: ClassVar[Mapping[str, str]] = {
+        **Loss.flat_options,
+        "fdiv_noise_scale": "noise_scale",
+        "fdiv_squash": "squash",
+    }
+
+    coef: float = 1e-3
+    noise_scale: float = 5.0
+    squash: str = "tanh"
+
+    def check(self) -> None:
+        """See :meth:`Loss.check`."""
+        super().check()
+        self._number("noise_scale", lambda v: v >= 0, "a finite number >= 0")
+        if self.squash not in FDIV_SQUASHES:
+            raise LossSettingError(
+                "squash", f"unknown FDIV squash {self.squash!r}; valid choices: {', '.join(FDIV_SQUASHES)}"
+            )
+
+    def terms(
+        self, model: LossModel[_In], inputs: _In, target: Tensor, generator: torch.Generator
+    ) -> LossTerms:
+        """See :meth:`Loss.terms`."""
+        per_row = self._nll(model, inputs, target)
+        means = model.probe_means(inputs, self.noise_scale, generator)
+        reg = fdiv_regularizer(means, reduction=self.reduction, squash=self.squash)
+        return LossTerms(per_row, per_row.detach(), self.coef * reg, reg.detach())
+
+
+@dataclass(frozen=True, kw_only=True)
+class UDUC(Loss):
+    """Eq. 3: ``L_PE(s') + coef * log sum_{x in X} exp(-L_PE(x) / tau)`` with one target sample per member.
+
+    :param coef: see :class:`Loss` (default 1e-3; 1 is Eq. 3 exactly)
+    :param reduction: see :class:`Loss`
+    :param tau: temperature (finite, > 0)
+    :param self_regularization: include each member's own target sample in its contrast set
+    """
+
+    name: ClassVar[str] = "uduc"
+    flat_options: ClassVar[Mapping[str, str]] = {
+        **Loss.flat_options,
+        "uduc_tau": "tau",
+        "self_regularization": "self_regularization",
+    }
+
+    coef: float = 1e-3
+    tau: float = 1.0
+    self_regularization: bool = True
+
+    def check(self) -> None:
+        """See :meth:`Loss.check`."""
+        super().check()
+        self._number("tau", lambda v: v > 0, "a finite number > 0")
+        if self.self_regularization not in (True, False):
+            raise LossSettingError(
+                "self_regularization",
+                f"self_regularization must be True or False, got {self.self_regularization!r}",
+            )
+        object.__setattr__(self, "self_regularization", bool(self.self_regularization))
+
+    def terms(
+        self, model: LossModel[_In], inputs: _In, target: Tensor, generator: torch.Generator
+    ) -> LossTerms:
+        """See :meth:`Loss.terms`."""
+        mean, logvar = model.member_predictions(inputs)
+        negatives = model.target_samples(inputs, generator)
+        per_row, reg = uduc_loss(
+            mean,
+            logvar,
+            target,
+            negatives,
+            tau=self.tau,
+            reg_coef=self.coef,
+            self_regularization=self.self_regularization,
+            reduction=self.reduction,
+        )
+        return LossTerms(per_row, (per_row - self.coef * reg).detach(), regularizer=reg.detach())
+
+
+#: The loss classes by name (``loss=``, ``model_loss=``, YAML, the command line). A new loss is one class above
+#: and one entry here.
+LOSSES: dict[str, type[Loss]] = {cls.name: cls for cls in (NLL, L2, FDIV, UDUC)}
+
+#: Names accepted by :class:`~sb3_uduc.dynamics.trainer.EnsembleTrainer` (``loss=...``): the keys of :data:`LOSSES`.
+LOSS_NAMES: tuple[str, ...] = tuple(LOSSES)
+
+
+def loss_class(name: str) -> type[Loss]:
+    """The loss class registered under a name.
+
+    :param name: one of :data:`LOSS_NAMES`
+    :return: the class
+    :raises ValueError: for an unknown name, listing the valid ones
+    """
+    cls = LOSSES.get(name) if isinstance(name, str) else None
+    if cls is None:
+        raise ValueError(f"Unknown loss {name!r}; valid choices: {', '.join(LOSSES)}")
+    return cls

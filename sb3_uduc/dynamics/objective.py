@@ -1,18 +1,160 @@
-"""The training loss of one mini-batch of :class:`~sb3_uduc.dynamics.trainer.EnsembleTrainer`, per member.
+"""The loss of :class:`~sb3_uduc.dynamics.trainer.EnsembleTrainer`: built from flat options, one mini-batch's value.
 
-It combines the shared losses of :mod:`sb3_uduc.dynamics.losses` as the trainer's ``loss`` names them: the
-Gaussian NLL alone (``"nll"``), plus the L2 norm of each member's weights (``"l2"``), plus the FDIV regularizer
-on widened random inputs (``"fdiv"``), or Eq. 3 with one sample of every member's target network per row
-(``"uduc"``); every member's loss also carries the log-variance bound penalty.
+:func:`build_loss` turns the flat keyword options users pass today (``loss="uduc"``, ``reg_coef=...`` as a
+number or a ``{loss: coef}`` mapping, ``uduc_tau=...``, ``nll_reduction=...``, ``fdiv_squash=...``, ...) into
+one of the loss objects of :mod:`sb3_uduc.dynamics.losses`; :func:`split_loss_options` separates those options
+from a trainer's other keyword arguments. :func:`minibatch_loss` evaluates a loss object on the neural ensemble
+(through :class:`NetworkLossModel`) and adds the log-variance bound penalty every member's loss carries.
 """
 
 from __future__ import annotations
+
+from collections.abc import Iterable, Mapping
+from typing import Any
 
 import torch
 from torch import Tensor
 
 from sb3_uduc.dynamics.ensemble import ProbabilisticEnsemble
-from sb3_uduc.dynamics.losses import fdiv_regularizer, gaussian_nll, l2_penalty, uduc_loss
+from sb3_uduc.dynamics.losses import LOSSES, Loss, LossSettingError, loss_class
+from sb3_uduc.dynamics.reg_coef import default_reg_coef
+
+__all__ = ["NetworkLossModel", "build_loss", "flat_loss_options", "minibatch_loss", "split_loss_options"]
+
+
+def flat_loss_options() -> frozenset[str]:
+    """The flat keyword options that set a loss: every registered loss's, plus ``task`` (which picks Table 5).
+
+    :return: ``{"reg_coef", "task", "nll_reduction", "uduc_tau", "self_regularization", "fdiv_noise_scale", ...}``
+    """
+    return frozenset({"task"}.union(*(cls.flat_options for cls in LOSSES.values())))
+
+
+def split_loss_options(kwargs: Mapping[str, Any]) -> tuple[dict[str, Any], dict[str, Any]]:
+    """Split keyword arguments into the flat loss options (:func:`flat_loss_options`) and the rest.
+
+    :param kwargs: e.g. a learner's ``trainer_kwargs`` (``{"nll_reduction": "sum", "patience": 3}``)
+    :return: ``(loss options, other arguments)``; ``loss`` itself stays with the other arguments
+    """
+    names = flat_loss_options()
+    return {k: v for k, v in kwargs.items() if k in names}, {
+        k: v for k, v in kwargs.items() if k not in names
+    }
+
+
+def build_loss(
+    loss: str | Loss = "uduc",
+    *,
+    reg_coef: float | Mapping[str, float] | None = None,
+    task: str | None = None,
+    **options: Any,
+) -> Loss:
+    """A loss object from the flat keyword options (``build_loss("uduc", reg_coef=0.01, uduc_tau=2.0)``).
+
+    ``None`` means "not given" (the loss's default). An option of another loss is ignored (``uduc_tau`` for
+    ``"l2"``), as :class:`~sb3_uduc.dynamics.trainer.EnsembleTrainer` always did, so that a learner can pass
+    all of its options whatever ``model_loss`` is.
+
+    :param loss: a name of :data:`~sb3_uduc.dynamics.losses.LOSSES`, or a loss object (returned as it is;
+        its settings are then given in it, not here)
+    :param reg_coef: the coefficient, a mapping ``{loss: coef}`` (how the zoo configs hold Table 5), or
+        ``None``: Table 5's value for ``task``, else the loss class's default
+        (:data:`~sb3_uduc.dynamics.reg_coef.FALLBACK_REG_COEF`)
+    :param task: task name whose Table 5 row gives ``reg_coef`` when it is ``None``
+    :param options: the other flat options of the losses (``nll_reduction``, ``uduc_tau``,
+        ``self_regularization``, ``fdiv_noise_scale``, ``fdiv_squash``)
+    :return: the loss object
+    :raises ValueError: for an unknown loss or option, an invalid setting (the message names the flat
+        option and its valid values), or options given with a loss object
+    :raises KeyError: when ``task`` has no Table 5 row
+    """
+    valid = flat_loss_options()
+    unknown = sorted(set(options) - valid)
+    if unknown:
+        raise ValueError(f"unknown loss option(s) {', '.join(unknown)}; valid: {', '.join(sorted(valid))}")
+    if isinstance(loss, Loss):
+        given = [k for k, v in {"reg_coef": reg_coef, "task": task, **options}.items() if v is not None]
+        if given:
+            raise ValueError(
+                f"loss is the loss object {loss!r}: give {', '.join(given)} in it (dataclasses.replace(loss, ...)), "
+                "not as flat options"
+            )
+        return loss
+    cls = loss_class(loss)
+    if isinstance(reg_coef, Mapping):
+        if cls.name not in reg_coef:
+            raise ValueError(
+                f"reg_coef mapping has no entry for loss {cls.name!r}; it has: {', '.join(map(str, reg_coef))}"
+            )
+        reg_coef = reg_coef[cls.name]
+    if reg_coef is None and task is not None:
+        reg_coef = default_reg_coef(task, cls.name)
+    settings = {f: options[flat] for flat, f in cls.flat_options.items() if options.get(flat) is not None}
+    if reg_coef is not None:
+        settings["coef"] = reg_coef
+    try:
+        return cls(**settings)
+    except LossSettingError as exc:
+        flat = {f: flat for flat, f in cls.flat_options.items()}.get(exc.field, exc.field)
+        raise LossSettingError(exc.field, f"{flat}: {exc}") from None
+
+
+class NetworkLossModel:
+    """The :class:`~sb3_uduc.dynamics.losses.LossModel` of a neural ensemble, on normalized input tensors.
+
+    :param ensemble: the ensemble being trained
+    """
+
+    __slots__ = ("ensemble",)
+
+    def __init__(self, ensemble: ProbabilisticEnsemble) -> None:
+        self.ensemble = ensemble
+
+    def member_predictions(self, inputs: Tensor) -> tuple[Tensor, Tensor]:
+        """Every member's mean and log-variance.
+
+        :param inputs: ``[N, in]`` (shared by all members) or ``[B, N, in]`` (each member its rows)
+        :return: ``([B, N, D], [B, N, D])``
+        """
+        return self.ensemble(inputs)
+
+    def target_samples(self, inputs: Tensor, generator: torch.Generator) -> Tensor:
+        """One sample of every target network at the rows (every target at every member's rows).
+
+        :param inputs: ``[N, in]`` or ``[B, N, in]``
+        :param generator: random generator of the samples
+        :return: ``[J=B, N, D]`` or ``[J, B, N, D]``
+        """
+        ens = self.ensemble
+        with torch.no_grad():
+            if inputs.dim() == 2:
+                t_mean, t_logvar = ens(inputs, use_target=True)  # [J=B, N, D]
+            else:
+                flat = inputs.reshape(-1, inputs.shape[-1])  # every target on every member's rows
+                t_mean, t_logvar = ens(flat, use_target=True)
+                t_mean = t_mean.reshape(ens.ensemble_size, *inputs.shape[:2], -1)
+                t_logvar = t_logvar.reshape_as(t_mean)
+            noise = torch.randn(t_mean.shape, device=t_mean.device, generator=generator)
+            return torch.addcmul(t_mean, torch.exp(0.5 * t_logvar), noise)
+
+    def member_parameters(self) -> Iterable[Tensor]:
+        """The MLP weights and biases (member first).
+
+        :return: the ensemble's network parameters
+        """
+        return self.ensemble.network_parameters()
+
+    def probe_means(self, inputs: Tensor, scale: float, generator: torch.Generator) -> Tensor:
+        """Means at as many ``N(0, scale^2)`` normalized inputs as the mini-batch has rows per member.
+
+        :param inputs: ``[N, in]`` or ``[B, N, in]`` (their row count and device)
+        :param scale: std of the random inputs
+        :param generator: random generator of the inputs
+        :return: ``[B, N, D]``
+        """
+        shape = (inputs.shape[-2], self.ensemble.in_dim)
+        x_tilde = scale * torch.randn(shape, device=inputs.device, generator=generator)
+        return self.ensemble(x_tilde)[0]
 
 
 def minibatch_loss(
@@ -21,13 +163,7 @@ def minibatch_loss(
     y: Tensor,
     w: Tensor,
     *,
-    loss: str,
-    reg_coef: float,
-    uduc_tau: float,
-    self_regularization: bool,
-    nll_reduction: str,
-    fdiv_noise_scale: float,
-    fdiv_squash: str,
+    loss: Loss,
     generator: torch.Generator,
 ) -> tuple[Tensor, dict[str, Tensor]]:
     """Total loss (summed over members) of one mini-batch, and its per-member parts for logging.
@@ -36,58 +172,18 @@ def minibatch_loss(
     :param x: normalized inputs, ``[N, in]`` (shared by all members) or ``[B, N, in]`` (each member its rows).
     :param y: targets in the ensemble's (standardized) output units, ``[N, D]`` or ``[B, N, D]``.
     :param w: per-member row weights ``[B, N]`` (bootstrap multiplicities).
-    :param loss: ``"nll"``, ``"l2"``, ``"fdiv"`` or ``"uduc"``.
-    :param reg_coef: regularization coefficient ``lambda``.
-    :param uduc_tau: UDUC temperature ``tau``.
-    :param self_regularization: include each member's own target sample in its UDUC contrast set.
-    :param nll_reduction: reduction of the NLL over output dims (``"mean"`` or ``"sum"``).
-    :param fdiv_noise_scale: FDIV inputs are drawn from ``N(0, scale^2)`` in normalized units.
-    :param fdiv_squash: map applied to the means before the FDIV distance (see
-        :func:`~sb3_uduc.dynamics.losses.fdiv_regularizer`).
+    :param loss: the loss object (:func:`build_loss`).
     :param generator: random generator of the UDUC target samples and the FDIV inputs.
     :return: ``(total, stats)``: the scalar to minimize and ``[B]`` tensors ``loss``, ``nll``, ``regularizer``.
     """
-    ens = ensemble
-    mean, logvar = ens(x)
-    extra: Tensor | float = 0.0
-    if loss == "uduc":
-        with torch.no_grad():
-            if x.dim() == 2:
-                t_mean, t_logvar = ens(x, use_target=True)  # [J=B, N, D]
-            else:
-                flat = x.reshape(-1, x.shape[-1])  # every target on every member's rows
-                t_mean, t_logvar = ens(flat, use_target=True)
-                t_mean = t_mean.reshape(ens.ensemble_size, *x.shape[:2], -1)
-                t_logvar = t_logvar.reshape_as(t_mean)
-            noise = torch.randn(t_mean.shape, device=t_mean.device, generator=generator)
-            negatives = torch.addcmul(t_mean, torch.exp(0.5 * t_logvar), noise)
-        per_row, reg = uduc_loss(
-            mean,
-            logvar,
-            y,
-            negatives,
-            tau=uduc_tau,
-            reg_coef=reg_coef,
-            self_regularization=self_regularization,
-            reduction=nll_reduction,
-        )
-        nll = (per_row - reg_coef * reg).detach()  # the L_PE(s') part
-        reg_value = (w * reg.detach()).mean(dim=1)
+    terms = loss.terms(NetworkLossModel(ensemble), x, y, generator)
+    reg = terms.regularizer
+    if reg is None:
+        reg_value = torch.zeros(ensemble.ensemble_size, device=x.device)
+    elif reg.dim() == 2:  # per row: weighted like the rows
+        reg_value = (w * reg).mean(dim=1)
     else:
-        per_row = gaussian_nll(mean, logvar, y, nll_reduction)
-        nll = per_row.detach()
-        if loss == "l2":
-            reg_b = l2_penalty(ens.network_parameters(), per_member=True)
-            extra = reg_coef * reg_b
-            reg_value = reg_b.detach()
-        elif loss == "fdiv":
-            shape = (x.shape[-2], ens.in_dim)  # as many points as rows per member
-            x_tilde = fdiv_noise_scale * torch.randn(shape, device=x.device, generator=generator)
-            reg_b = fdiv_regularizer(ens(x_tilde)[0], reduction=nll_reduction, squash=fdiv_squash)
-            extra = reg_coef * reg_b
-            reg_value = reg_b.detach()
-        else:
-            reg_value = torch.zeros(ens.ensemble_size, device=x.device)
-    member_loss = (w * per_row).mean(dim=1) + extra + ens.logvar_bound_penalty()
-    stats = {"loss": member_loss.detach(), "nll": (w * nll).mean(dim=1), "regularizer": reg_value}
+        reg_value = reg
+    member_loss = (w * terms.per_row).mean(dim=1) + terms.member_term + ensemble.logvar_bound_penalty()
+    stats = {"loss": member_loss.detach(), "nll": (w * terms.nll).mean(dim=1), "regularizer": reg_value}
     return member_loss.sum(), stats

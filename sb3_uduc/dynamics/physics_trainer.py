@@ -1,24 +1,89 @@
 """Trainer of the cart-pole physics-parameter ensemble (paper Sec. 4.3, Algorithm 2's model update).
 
 :class:`PhysicsEnsembleTrainer` fits a :class:`~sb3_uduc.dynamics.physics_ensemble.CartpolePhysicsEnsemble`
-with the shared losses of :mod:`sb3_uduc.dynamics.losses`: ``"nll"`` (:func:`gaussian_nll`, the paper's
-"ensemble") or ``"uduc"`` (:func:`uduc_loss`: temperature ``tau``, self-regularization, negatives sampled from
-Polyak-averaged target copies of the parameters).
+with the loss objects of :mod:`sb3_uduc.dynamics.losses` that the neural ensemble's trainer uses too:
+:class:`~sb3_uduc.dynamics.losses.NLL` (the paper's "ensemble") or :class:`~sb3_uduc.dynamics.losses.UDUC`
+(temperature ``tau``, self-regularization, negatives sampled from Polyak-averaged target copies of the
+parameters), evaluated through :class:`PhysicsLossModel`.
 """
 
 from __future__ import annotations
 
+from collections.abc import Iterable
+
 import numpy as np
 import torch
 
-from sb3_uduc.dynamics.losses import gaussian_nll, uduc_loss
+from sb3_uduc.dynamics.losses import Loss, gaussian_nll
+from sb3_uduc.dynamics.objective import build_loss
 from sb3_uduc.dynamics.physics_ensemble import CartpolePhysicsEnsemble
 from sb3_uduc.envs.cartpole import cartpole_step
 
-__all__ = ["PHYSICS_LOSSES", "PhysicsEnsembleTrainer"]
+__all__ = ["PHYSICS_LOSSES", "PhysicsEnsembleTrainer", "PhysicsLossModel"]
 
 #: Losses accepted by :class:`PhysicsEnsembleTrainer`.
 PHYSICS_LOSSES: tuple[str, ...] = ("nll", "uduc")
+
+#: A mini-batch's inputs of the physics ensemble: ``(obs [B, N, 4], actions [B, N, 1])``.
+PhysicsInputs = tuple[torch.Tensor, torch.Tensor]
+
+
+class PhysicsLossModel:
+    """The :class:`~sb3_uduc.dynamics.losses.LossModel` of a physics ensemble, on ``(obs, actions)`` pairs.
+
+    Member ``b`` predicts ``cartpole_step(s, a; m_b, l_b)`` with the ensemble's fixed log-variance; it has
+    neither network weights (L2) nor an input space to probe (FDIV).
+
+    :param ensemble: the ensemble being trained
+    """
+
+    __slots__ = ("ensemble",)
+
+    def __init__(self, ensemble: CartpolePhysicsEnsemble) -> None:
+        self.ensemble = ensemble
+
+    def member_predictions(self, inputs: PhysicsInputs) -> tuple[torch.Tensor, torch.Tensor]:
+        """Member ``b``'s mean next state at its own rows, and the fixed log-variance.
+
+        :param inputs: ``(obs [B, N, 4], actions [B, N, 1])``
+        :return: ``([B, N, 4], [4])``
+        """
+        obs, actions = inputs
+        mass, length = self.ensemble.params()
+        return cartpole_step(obs, actions, mass[:, None], length[:, None]), self.ensemble.logvar
+
+    def target_samples(self, inputs: PhysicsInputs, generator: torch.Generator) -> torch.Tensor:
+        """One noisy next state of every target member ``j`` at every member ``b``'s rows.
+
+        :param inputs: ``(obs [B, N, 4], actions [B, N, 1])``
+        :param generator: random generator of the noise
+        :return: ``[J, B, N, 4]``
+        """
+        obs, actions = inputs
+        ens = self.ensemble
+        with torch.no_grad():
+            mt, lt = ens.params(use_target=True)
+            target_mean = cartpole_step(
+                obs.unsqueeze(0), actions.unsqueeze(0), mt[:, None, None], lt[:, None, None]
+            )
+            return target_mean + ens.noise_std * torch.randn(target_mean.shape, generator=generator)
+
+    def member_parameters(self) -> Iterable[torch.Tensor]:
+        """Not defined: the L2 loss is not one of :data:`PHYSICS_LOSSES`.
+
+        :raises NotImplementedError: always
+        """
+        raise NotImplementedError(f"the physics ensemble trains with {', '.join(PHYSICS_LOSSES)} only")
+
+    def probe_means(self, inputs: PhysicsInputs, scale: float, generator: torch.Generator) -> torch.Tensor:
+        """Not defined: the FDIV loss is not one of :data:`PHYSICS_LOSSES`.
+
+        :param inputs: unused
+        :param scale: unused
+        :param generator: unused
+        :raises NotImplementedError: always
+        """
+        raise NotImplementedError(f"the physics ensemble trains with {', '.join(PHYSICS_LOSSES)} only")
 
 
 class PhysicsEnsembleTrainer:
@@ -33,11 +98,14 @@ class PhysicsEnsembleTrainer:
     and Polyak-updates the target copies with ``target_rho``.
 
     :param ensemble: the ensemble to train
-    :param loss: ``"nll"`` or ``"uduc"``
-    :param uduc_tau: temperature tau of the UDUC loss (> 0)
-    :param reg_coef: coefficient of UDUC's log-sum-exp term (1 = Eq. 3 exactly)
-    :param self_regularization: include each member's own target sample in its contrast set
-    :param nll_reduction: NLL reduction over the 4 state dims (``"mean"`` or ``"sum"``); sets UDUC's scale
+    :param loss: ``"nll"`` or ``"uduc"`` with the flat options below, or a loss object
+        (:class:`~sb3_uduc.dynamics.losses.NLL`, :class:`~sb3_uduc.dynamics.losses.UDUC`; the flat options then
+        stay ``None``)
+    :param uduc_tau: temperature tau of the UDUC loss (> 0; ``None``: 1)
+    :param reg_coef: coefficient of UDUC's log-sum-exp term (``None``: 1 = Eq. 3 exactly; ``"nll"`` has none)
+    :param self_regularization: include each member's own target sample in its contrast set (``None``: yes)
+    :param nll_reduction: NLL reduction over the 4 state dims (``"mean"`` or ``"sum"``; ``None``: mean); sets
+        UDUC's scale
     :param target_rho: Polyak rate of the target copies, per gradient step
     :param lr: Adam learning rate (Table 6: 1e-3)
     :param batch_size: minibatch size (Table 6: 32)
@@ -49,11 +117,11 @@ class PhysicsEnsembleTrainer:
     def __init__(
         self,
         ensemble: CartpolePhysicsEnsemble,
-        loss: str = "uduc",
-        uduc_tau: float = 1.0,
-        reg_coef: float = 1.0,
-        self_regularization: bool = True,
-        nll_reduction: str = "mean",
+        loss: str | Loss = "uduc",
+        uduc_tau: float | None = None,
+        reg_coef: float | None = None,
+        self_regularization: bool | None = None,
+        nll_reduction: str | None = None,
         target_rho: float = 0.01,
         lr: float = 1e-3,
         batch_size: int = 32,
@@ -61,12 +129,18 @@ class PhysicsEnsembleTrainer:
         bootstrap: bool = True,
         seed: int | None = None,
     ) -> None:
-        if loss not in PHYSICS_LOSSES:
-            raise ValueError(f"unknown loss {loss!r}; valid choices: {', '.join(PHYSICS_LOSSES)}")
-        if not uduc_tau > 0:
-            raise ValueError(f"uduc_tau must be > 0, got {uduc_tau!r}")
-        if nll_reduction not in ("mean", "sum"):
-            raise ValueError(f"unknown nll_reduction {nll_reduction!r}; valid choices: mean, sum")
+        name = loss.name if isinstance(loss, Loss) else loss
+        if name not in PHYSICS_LOSSES:
+            raise ValueError(f"unknown loss {name!r}; valid choices: {', '.join(PHYSICS_LOSSES)}")
+        if reg_coef is None and name == "uduc" and not isinstance(loss, Loss):
+            reg_coef = 1.0  # Eq. 3 exactly (the neural trainer's default is Table 5's)
+        self.loss: Loss = build_loss(
+            loss,
+            reg_coef=reg_coef,
+            uduc_tau=uduc_tau,
+            self_regularization=self_regularization,
+            nll_reduction=nll_reduction,
+        )
         if batch_size < 1 or epochs < 0:
             raise ValueError(f"need batch_size >= 1 and epochs >= 0, got {batch_size}, {epochs}")
         if not 0.0 <= target_rho <= 1.0:
@@ -76,11 +150,6 @@ class PhysicsEnsembleTrainer:
                 "this ensemble is fixed (learnable=False); the single/uniform baselines are not trained"
             )
         self.ensemble = ensemble
-        self.loss = loss
-        self.uduc_tau = float(uduc_tau)
-        self.reg_coef = float(reg_coef)
-        self.self_regularization = bool(self_regularization)
-        self.nll_reduction = nll_reduction
         self.target_rho = float(target_rho)
         self.batch_size = int(batch_size)
         self.epochs = int(epochs)
@@ -106,30 +175,9 @@ class PhysicsEnsembleTrainer:
         ens = self.ensemble
         if obs.dim() == 2:
             obs, actions, next_obs = (t.expand(ens.ensemble_size, *t.shape) for t in (obs, actions, next_obs))
-        mass, length = ens.params()
-        mean = cartpole_step(
-            obs, actions, mass[:, None], length[:, None]
-        )  # member b at its own rows: [B, N, 4]
-        if self.loss == "nll":
-            nll = gaussian_nll(mean, ens.logvar, next_obs, self.nll_reduction)
-            return nll, torch.zeros_like(nll)
-        with torch.no_grad():
-            mt, lt = ens.params(use_target=True)
-            # target member j at member b's rows: [J, B, N, 4]
-            target_mean = cartpole_step(
-                obs.unsqueeze(0), actions.unsqueeze(0), mt[:, None, None], lt[:, None, None]
-            )
-            negatives = target_mean + ens.noise_std * torch.randn(target_mean.shape, generator=self.generator)
-        return uduc_loss(
-            mean,
-            ens.logvar,
-            next_obs,
-            negatives,
-            tau=self.uduc_tau,
-            reg_coef=self.reg_coef,
-            self_regularization=self.self_regularization,
-            reduction=self.nll_reduction,
-        )
+        terms = self.loss.terms(PhysicsLossModel(ens), (obs, actions), next_obs, self.generator)
+        reg = terms.regularizer
+        return terms.per_row, torch.zeros_like(terms.per_row) if reg is None else reg
 
     def fit(self, obs: np.ndarray, actions: np.ndarray, next_obs: np.ndarray) -> dict[str, float]:
         """One model update: ``epochs`` passes of minibatches over the (per-member bootstrapped) data.
@@ -172,7 +220,9 @@ class PhysicsEnsembleTrainer:
                 reg_sum += float(reg_rows.detach().mean())
         self.n_updates += 1
         with torch.no_grad():
-            nll = gaussian_nll(self.ensemble.member_means(o, a), self.ensemble.logvar, o2, self.nll_reduction)
+            nll = gaussian_nll(
+                self.ensemble.member_means(o, a), self.ensemble.logvar, o2, self.loss.reduction
+            )
         return {
             "train_loss": loss_sum / max(n_batches, 1),
             "regularizer": reg_sum / max(n_batches, 1),

@@ -2,7 +2,7 @@
 
 from __future__ import annotations
 
-from sb3_uduc.dynamics.losses import LOSS_NAMES
+from sb3_uduc.dynamics.losses import LOSS_NAMES, LOSSES
 
 #: Regularization coefficients of Table 5 (``DEFAULT_REG_COEF[task][loss]``); "nll" (plain MBPO) has none.
 DEFAULT_REG_COEF: dict[str, dict[str, float]] = {
@@ -10,9 +10,9 @@ DEFAULT_REG_COEF: dict[str, dict[str, float]] = {
     "WalkerWalk": {"nll": 0.0, "l2": 1e-2, "fdiv": 1e-3, "uduc": 1e-3},
     "HumanoidWalk": {"nll": 0.0, "l2": 1e-2, "fdiv": 1e-4, "uduc": 1e-3},
 }
-#: Used when neither ``reg_coef`` nor ``task`` is given: the per-loss median over Table 5's three tasks
-#: (which is the walker_walk row).
-FALLBACK_REG_COEF: dict[str, float] = {"nll": 0.0, "l2": 1e-2, "fdiv": 1e-3, "uduc": 1e-3}
+#: Used when neither ``reg_coef`` nor ``task`` is given: each loss class's default coefficient, the per-loss
+#: median over Table 5's three tasks (which is the walker_walk row): nll 0, l2 1e-2, fdiv 1e-3, uduc 1e-3.
+FALLBACK_REG_COEF: dict[str, float] = {name: cls().coef for name, cls in LOSSES.items()}
 
 
 def _task_key(task: str) -> str:
@@ -36,4 +36,6 @@ def default_reg_coef(task: str, loss: str) -> float:
         raise KeyError(
             f"No Table-5 coefficient for task {task!r}; valid tasks: {', '.join(DEFAULT_REG_COEF)}"
         )
+    if loss not in by_key[key]:
+        raise KeyError(f"Table 5 has no coefficient for loss {loss!r}; it has: {', '.join(by_key[key])}")
     return by_key[key][loss]

@@ -1,16 +1,21 @@
 """Trainer for :class:`~sb3_uduc.dynamics.ensemble.ProbabilisticEnsemble`: bootstrap, holdout, early stopping.
 
-The loss is chosen by name (:data:`~sb3_uduc.dynamics.losses.LOSS_NAMES`):
+The loss is a loss object of :mod:`~sb3_uduc.dynamics.losses` (``UDUC(coef=1e-3, tau=1.0)``), or its name
+(:data:`~sb3_uduc.dynamics.losses.LOSS_NAMES`) with the flat options of before (``reg_coef``, ``uduc_tau``,
+``nll_reduction``, ...), which :func:`~sb3_uduc.dynamics.objective.build_loss` converts:
 
-- ``"nll"``: plain MBPO, the Gaussian NLL of Eq. 1 only;
-- ``"l2"``: NLL + ``reg_coef * ||theta_b||`` (the Euclidean norm of member ``b``'s MLP weights and biases);
-- ``"fdiv"``: NLL + ``reg_coef * fdiv_regularizer`` on mean predictions at inputs drawn from a widened
-  Gaussian (``fdiv_noise_scale`` times the data's std, around the data's mean);
-- ``"uduc"``: Eq. 3 with one sample from every member's target network per row.
+- ``"nll"`` (:class:`~sb3_uduc.dynamics.losses.NLL`): plain MBPO, the Gaussian NLL of Eq. 1 only;
+- ``"l2"`` (:class:`~sb3_uduc.dynamics.losses.L2`): NLL + ``reg_coef * ||theta_b||`` (the Euclidean norm of
+  member ``b``'s MLP weights and biases);
+- ``"fdiv"`` (:class:`~sb3_uduc.dynamics.losses.FDIV`): NLL + ``reg_coef * fdiv_regularizer`` on mean
+  predictions at inputs drawn from a widened Gaussian (``fdiv_noise_scale`` times the data's std, around the
+  data's mean);
+- ``"uduc"`` (:class:`~sb3_uduc.dynamics.losses.UDUC`): Eq. 3 with one sample from every member's target
+  network per row.
 
 Every member's total loss also carries the log-variance bound penalty; members' losses are summed, so each
 member's gradient is independent of the ensemble size. The parts of a round live beside this module: the
-mini-batch loss in :mod:`~sb3_uduc.dynamics.objective`, the data handling in
+loss's construction and the mini-batch loss in :mod:`~sb3_uduc.dynamics.objective`, the data handling in
 :mod:`~sb3_uduc.dynamics.training_data`, holdout scores and early stopping in :mod:`~sb3_uduc.dynamics.holdout`,
 the epoch loop and the round's metrics in :mod:`~sb3_uduc.dynamics.epoch_loop`, Table 5's coefficients in
 :mod:`~sb3_uduc.dynamics.reg_coef`.
@@ -20,6 +25,7 @@ from __future__ import annotations
 
 import math
 import time
+from collections.abc import Mapping
 from typing import Any
 
 import torch
@@ -29,10 +35,9 @@ from torch import Tensor
 from sb3_uduc.dynamics.ensemble import ProbabilisticEnsemble
 from sb3_uduc.dynamics.epoch_loop import round_metrics, run_epochs
 from sb3_uduc.dynamics.holdout import EarlyStopping, holdout_r2, holdout_scores
-from sb3_uduc.dynamics.losses import FDIV_SQUASHES, LOSS_NAMES, REDUCTIONS
+from sb3_uduc.dynamics.losses import Loss
 from sb3_uduc.dynamics.normalization import ArrayOrTensor
-from sb3_uduc.dynamics.objective import minibatch_loss
-from sb3_uduc.dynamics.reg_coef import FALLBACK_REG_COEF, default_reg_coef
+from sb3_uduc.dynamics.objective import build_loss, minibatch_loss
 from sb3_uduc.dynamics.training_data import buffer_transitions, checked_transitions, prepare_round
 
 BOOTSTRAP_MODES: tuple[str, ...] = ("weights", "resample", "none")
@@ -88,16 +93,21 @@ class EnsembleTrainer:
     - ``"none"``: no bootstrap (all members train on the same data).
 
     :param ensemble: the ensemble to train.
-    :param loss: ``"nll"``, ``"l2"``, ``"fdiv"`` or ``"uduc"``.
-    :param reg_coef: regularization coefficient ``lambda`` (must be ``None`` or 0 for ``"nll"``); ``None``:
-        Table 5's value for ``task``, else :data:`~sb3_uduc.dynamics.reg_coef.FALLBACK_REG_COEF`.
-    :param uduc_tau: UDUC temperature ``tau``.
-    :param self_regularization: include each member's own target sample in its UDUC contrast set.
+    :param loss: a loss object (:class:`~sb3_uduc.dynamics.losses.UDUC`, ...; then the flat loss options
+        below and ``task`` stay ``None``) or a name, ``"nll"``, ``"l2"``, ``"fdiv"`` or ``"uduc"``, with the
+        flat options (see :func:`~sb3_uduc.dynamics.objective.build_loss`).
+    :param reg_coef: regularization coefficient ``lambda`` (must be ``None`` or 0 for ``"nll"``), or a mapping
+        ``{loss: coef}``; ``None``: Table 5's value for ``task``, else
+        :data:`~sb3_uduc.dynamics.reg_coef.FALLBACK_REG_COEF`.
+    :param uduc_tau: UDUC temperature ``tau`` (``None``: 1).
+    :param self_regularization: include each member's own target sample in its UDUC contrast set (``None``:
+        yes).
     :param target_rho: Polyak rate ``rho`` of the target update ``theta_bar <- rho theta + (1 - rho) theta_bar``.
     :param target_update: ``"step"`` (after every gradient step, MoCo style; default) or ``"round"`` (once per
         :meth:`fit`, Algorithm 1 line 9).
-    :param nll_reduction: reduction of the NLL over output dims, ``"mean"`` (default) or ``"sum"`` (Eq. 1
-        literally). It sets the scale of ``L_PE`` and so UDUC's effective temperature.
+    :param nll_reduction: reduction of the NLL over output dims, ``"mean"`` (``None``: the default) or
+        ``"sum"`` (Eq. 1 literally). It sets the scale of ``L_PE`` and so UDUC's effective temperature; the
+        holdout NLL uses it too.
     :param lr: Adam learning rate.
     :param weight_decay: Adam weight decay (0: the regularizers are the losses above).
     :param batch_size: rows per member per gradient step.
@@ -110,9 +120,9 @@ class EnsembleTrainer:
     :param max_steps: cap on gradient steps per :meth:`fit` (``None``: no cap).
     :param num_elites: number of elite members kept for random-member prediction (``None``: all).
     :param bootstrap: ``"weights"``, ``"resample"`` or ``"none"`` (see above).
-    :param fdiv_noise_scale: FDIV inputs are drawn from ``N(data mean, (scale * data std)^2)``.
-    :param fdiv_squash: map applied to the (standardized) means before the FDIV distance: ``"tanh"`` (bounded,
-        the default) or ``"none"`` (the raw means; unbounded below, it diverges on walker_stand; see
+    :param fdiv_noise_scale: FDIV inputs are drawn from ``N(data mean, (scale * data std)^2)`` (``None``: 5).
+    :param fdiv_squash: map applied to the (standardized) means before the FDIV distance: ``"tanh"`` (bounded;
+        ``None``: this default) or ``"none"`` (the raw means; unbounded below, it diverges on walker_stand; see
         :func:`~sb3_uduc.dynamics.losses.fdiv_regularizer`).
     :param holdout_metric: early-stopping score, ``"mse"`` of the mean or ``"nll"``.
     :param max_grad_norm: clip the global gradient norm (``None``: no clipping, the norm is still logged).
@@ -130,13 +140,13 @@ class EnsembleTrainer:
     def __init__(
         self,
         ensemble: ProbabilisticEnsemble,
-        loss: str = "uduc",
-        reg_coef: float | None = None,
-        uduc_tau: float = 1.0,
-        self_regularization: bool = True,
+        loss: str | Loss = "uduc",
+        reg_coef: float | Mapping[str, float] | None = None,
+        uduc_tau: float | None = None,
+        self_regularization: bool | None = None,
         target_rho: float = 0.01,
         target_update: str = "step",
-        nll_reduction: str = "mean",
+        nll_reduction: str | None = None,
         lr: float = 3e-4,
         weight_decay: float = 0.0,
         batch_size: int = 256,
@@ -148,8 +158,8 @@ class EnsembleTrainer:
         max_steps: int | None = None,
         num_elites: int | None = None,
         bootstrap: str = "weights",
-        fdiv_noise_scale: float = 5.0,
-        fdiv_squash: str = "tanh",
+        fdiv_noise_scale: float | None = None,
+        fdiv_squash: str | None = None,
         holdout_metric: str = "mse",
         max_grad_norm: float | None = None,
         target_normalization: bool = True,
@@ -160,20 +170,19 @@ class EnsembleTrainer:
     ) -> None:
         if not isinstance(ensemble, ProbabilisticEnsemble):
             raise TypeError(f"ensemble must be a ProbabilisticEnsemble, got {type(ensemble).__name__}")
-        _check_choice("loss", loss, LOSS_NAMES)
-        _check_choice("nll_reduction", nll_reduction, REDUCTIONS)
+        loss_object = build_loss(
+            loss,
+            reg_coef=reg_coef,
+            task=task,
+            uduc_tau=uduc_tau,
+            self_regularization=self_regularization,
+            nll_reduction=nll_reduction,
+            fdiv_noise_scale=fdiv_noise_scale,
+            fdiv_squash=fdiv_squash,
+        )
         _check_choice("target_update", target_update, TARGET_UPDATE_MODES)
         _check_choice("bootstrap", bootstrap, BOOTSTRAP_MODES)
         _check_choice("holdout_metric", holdout_metric, HOLDOUT_METRICS)
-        _check_choice("fdiv_squash", fdiv_squash, FDIV_SQUASHES)
-        if reg_coef is None:
-            reg_coef = default_reg_coef(task, loss) if task is not None else FALLBACK_REG_COEF[loss]
-        if loss == "nll" and reg_coef != 0:
-            raise ValueError(f"loss='nll' has no regularizer; reg_coef must be None or 0, got {reg_coef}")
-        if reg_coef < 0:
-            raise ValueError(f"reg_coef must be >= 0, got {reg_coef}")
-        if uduc_tau <= 0:
-            raise ValueError(f"uduc_tau must be > 0, got {uduc_tau}")
         if not 0.0 <= target_rho <= 1.0:
             raise ValueError(f"target_rho must be in [0, 1], got {target_rho}")
         if batch_size < 1 or patience < 1 or max_holdout < 0:
@@ -185,13 +194,10 @@ class EnsembleTrainer:
         if num_elites is not None and not 1 <= num_elites <= ensemble.ensemble_size:
             raise ValueError(f"num_elites must be in [1, {ensemble.ensemble_size}] or None, got {num_elites}")
         self.ensemble = ensemble
-        self.loss = loss
-        self.reg_coef = float(reg_coef)
-        self.uduc_tau = float(uduc_tau)
-        self.self_regularization = bool(self_regularization)
+        #: the loss object (its name: :attr:`loss_name`; its settings: ``trainer.loss.coef``, ...)
+        self.loss: Loss = loss_object
         self.target_rho = float(target_rho)
         self.target_update = target_update
-        self.nll_reduction = nll_reduction
         self.batch_size = int(batch_size)
         self.holdout_ratio = float(holdout_ratio)
         self.max_holdout = int(max_holdout)
@@ -201,8 +207,6 @@ class EnsembleTrainer:
         self.max_steps = max_steps
         self.num_elites = num_elites
         self.bootstrap = bootstrap
-        self.fdiv_noise_scale = float(fdiv_noise_scale)
-        self.fdiv_squash = fdiv_squash
         self.holdout_metric = holdout_metric
         self.max_grad_norm = max_grad_norm
         self.target_normalization = bool(target_normalization)
@@ -219,29 +223,32 @@ class EnsembleTrainer:
         self.num_updates = 0  # total gradient steps over all rounds
         self.num_rounds = 0
 
+    # ------------------------------------------------------------------ the loss's settings
+    @property
+    def loss_name(self) -> str:
+        """The loss's name (``"uduc"``, ...), as in :data:`~sb3_uduc.dynamics.losses.LOSS_NAMES`."""
+        return self.loss.name
+
+    @property
+    def reg_coef(self) -> float:
+        """The loss's regularization coefficient ``lambda`` (``trainer.loss.coef``; 0 for ``"nll"``)."""
+        return self.loss.coef
+
+    @property
+    def nll_reduction(self) -> str:
+        """The NLL's reduction over output dims (``trainer.loss.reduction``), also the holdout NLL's."""
+        return self.loss.reduction
+
     # ------------------------------------------------------------------ one gradient step
     def _loss(self, x: Tensor, y: Tensor, w: Tensor) -> tuple[Tensor, dict[str, Tensor]]:
         """Total loss (summed over members) for inputs ``x`` ([N, in] shared or [B, N, in]), targets and weights."""
-        return minibatch_loss(
-            self.ensemble,
-            x,
-            y,
-            w,
-            loss=self.loss,
-            reg_coef=self.reg_coef,
-            uduc_tau=self.uduc_tau,
-            self_regularization=self.self_regularization,
-            nll_reduction=self.nll_reduction,
-            fdiv_noise_scale=self.fdiv_noise_scale,
-            fdiv_squash=self.fdiv_squash,
-            generator=self.generator,
-        )
+        return minibatch_loss(self.ensemble, x, y, w, loss=self.loss, generator=self.generator)
 
     def _step(self, x: Tensor, y: Tensor, w: Tensor) -> dict[str, Tensor]:
         total, stats = self._loss(x, y, w)
         if not bool(torch.isfinite(total)):
             raise NonFiniteLossError(
-                f"non-finite {self.loss} loss ({float(total.detach())}) at gradient step {self.num_updates}; the step was "
+                f"non-finite {self.loss.name} loss ({float(total.detach())}) at gradient step {self.num_updates}; the step was "
                 "refused and the weights are unchanged. Check the data scale, lower lr, or reg_coef / uduc_tau."
             )
         self.optimizer.zero_grad(set_to_none=True)
@@ -352,7 +359,7 @@ class EnsembleTrainer:
             max_epochs=max_epochs,
             max_steps=max_steps,
             progress=progress,
-            label=f"model ({self.loss})",
+            label=f"model ({self.loss.name})",
         )
         if stopper is not None:
             stopper.restore()
