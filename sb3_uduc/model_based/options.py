@@ -123,7 +123,9 @@ MODEL_OPTION_DOCS: dict[str, str] = {
     "never terminate), ``None`` (never) or ``fn(next_obs) -> bool[N]``",
     "model_kwargs": "extra keyword arguments of :class:`~sb3_uduc.dynamics.ProbabilisticEnsemble`",
     "trainer_kwargs": "extra keyword arguments of :class:`~sb3_uduc.dynamics.trainer.EnsembleTrainer` (e.g. "
-    "``patience``, ``holdout_ratio``, ``num_elites``, ``target_update``, ``max_grad_norm``)",
+    "``patience``, ``holdout_ratio``, ``num_elites``, ``target_update``, ``max_grad_norm``); its loss options "
+    "(``nll_reduction``, ``fdiv_squash``, ...) go into the loss object with the ones above, and a loss object as "
+    "``loss`` (:class:`~sb3_uduc.dynamics.losses.UDUC`, ...) replaces them",
     "ent_coef_lr": "learning rate of the entropy temperature (Table 4: 3e-3 walker); ``None``: SB3's behaviour "
     "(``learning_rate``)",
     "fast_update": "run SAC's gradient steps with :func:`sb3_uduc.fast_sac.fast_sac_train` (the same update as "

@@ -30,6 +30,8 @@ from sb3_uduc.model_env.model_env import ModelEnv
 if TYPE_CHECKING:
     from stable_baselines3.common.off_policy_algorithm import OffPolicyAlgorithm
 
+    from sb3_uduc.dynamics.losses import Loss
+
     _Base = OffPolicyAlgorithm
 else:
     _Base = object
@@ -105,27 +107,50 @@ class ModelRollouts(_Base):
             device=self.device,
             **dict(self.model_kwargs or {}),
         )
+        loss, extra = self._model_loss(self.trainer_kwargs or {})
         trainer_kwargs: dict[str, Any] = {
-            "loss": self.model_loss,
-            "reg_coef": self._resolved_reg_coef(),
-            "uduc_tau": float(self.uduc_tau),
-            "self_regularization": bool(self.self_regularization),
+            "loss": loss,
             "lr": float(self.model_lr),
             "batch_size": int(self.model_batch_size),
             "max_epochs": None if self.model_max_epochs is None else int(self.model_max_epochs),
             "max_steps": None if self.model_max_steps is None else int(self.model_max_steps),
-            "task": self._reg_task(),
             "seed": None if self.seed is None else int(self.seed) + 1,
         }
         if self.target_rho is not None:
             trainer_kwargs["target_rho"] = float(self.target_rho)
-        trainer_kwargs.update(dict(self.trainer_kwargs or {}))
+        trainer_kwargs.update(extra)
         self.trainer = EnsembleTrainer(self.ensemble, **trainer_kwargs)
         self.synthetic_buffer = ModelReplayBuffer(
             self._synthetic_capacity(self._current_rollout_length()), obs_space, act_space, device=self.device
         )
         self._build_model_env()
         self._restore_rng_state()
+
+    def _model_loss(self, trainer_kwargs: Mapping[str, Any]) -> tuple[Loss, dict[str, Any]]:
+        """The ensemble's loss object, and the trainer's other extra arguments.
+
+        ``model_loss``, ``reg_coef`` (Table 5 for the task when ``None``), ``uduc_tau`` and
+        ``self_regularization`` give the loss; the loss options in ``trainer_kwargs`` (``nll_reduction``,
+        ``fdiv_squash``, ...) override or add to them, and a loss object there as ``loss`` is used as it is.
+
+        :param trainer_kwargs: the learner's ``trainer_kwargs``
+        :return: ``(a Loss, the other trainer_kwargs)``
+        """
+        from sb3_uduc.dynamics.losses import Loss
+        from sb3_uduc.dynamics.objective import build_loss, split_loss_options
+
+        options, rest = split_loss_options(trainer_kwargs)
+        loss = rest.pop("loss", self.model_loss)
+        if isinstance(loss, Loss):
+            return build_loss(loss, **options), rest
+        flat = {
+            "reg_coef": self._resolved_reg_coef(),
+            "uduc_tau": float(self.uduc_tau),
+            "self_regularization": bool(self.self_regularization),
+            "task": self._reg_task(),
+            **options,
+        }
+        return build_loss(loss, **flat), rest
 
     def _build_model_env(self) -> None:
         self.model_env = ModelEnv(

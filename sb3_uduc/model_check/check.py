@@ -1,16 +1,16 @@
 """The model-level check: fit ensembles with several losses on the SAME data, score them on perturbed sets.
 
-:class:`LossSetting` names one loss configuration (``"uduc:0.1:tau=2"``); :class:`FitSettings` the ensemble and
-its training (by default those of the task's CPU zoo entry); :func:`fit_ensemble` fits one; :func:`run_check`
-fits every setting for every seed on the nominal training rows and scores it
-(:func:`~sb3_uduc.model_check.metrics.ensemble_metrics`) on the nominal held-out rows and on each perturbed
-set, appending one JSON line per (setting, seed) to ``rows.jsonl`` so that a stopped check resumes.
+:class:`LossSetting` names one loss configuration (``"uduc:0.1:tau=2"``) and builds its loss object
+(:meth:`LossSetting.to_loss`); :class:`FitSettings` the ensemble and its training (by default those of the
+task's CPU zoo entry); :func:`fit_ensemble` fits one; :func:`run_check` fits every setting for every seed on
+the nominal training rows and scores it (:func:`~sb3_uduc.model_check.metrics.ensemble_metrics`) on the
+nominal held-out rows and on each perturbed set, appending one JSON line per (setting, seed) to
+``rows.jsonl`` so that a stopped check resumes.
 """
 
 from __future__ import annotations
 
 import json
-import math
 import os
 import platform
 import subprocess
@@ -23,7 +23,8 @@ from typing import Any
 import torch
 
 from sb3_uduc.dynamics.ensemble import ProbabilisticEnsemble
-from sb3_uduc.dynamics.losses import LOSS_NAMES, REDUCTIONS
+from sb3_uduc.dynamics.losses import LOSS_NAMES, Loss
+from sb3_uduc.dynamics.objective import build_loss, split_loss_options
 from sb3_uduc.dynamics.trainer import EnsembleTrainer, NonFiniteLossError
 from sb3_uduc.model_check.data import Transitions
 from sb3_uduc.model_check.metrics import ensemble_metrics
@@ -43,7 +44,7 @@ _OPTION_KEYS = {"tau": "uduc_tau", "reduction": "nll_reduction"}
 
 @dataclass(frozen=True)
 class LossSetting:
-    """One loss configuration of the ensemble trainer.
+    """One loss configuration of the ensemble trainer, as the check's rows record it (:meth:`to_loss` builds it).
 
     :param loss: ``"nll"``, ``"l2"``, ``"fdiv"`` or ``"uduc"``
     :param reg_coef: the regularization coefficient ``lambda`` (0 for ``"nll"``)
@@ -59,18 +60,21 @@ class LossSetting:
     def __post_init__(self) -> None:
         if self.loss not in LOSS_NAMES:
             raise ValueError(f"unknown loss {self.loss!r}; valid choices: {', '.join(LOSS_NAMES)}")
-        if self.nll_reduction not in REDUCTIONS:
-            raise ValueError(
-                f"unknown reduction {self.nll_reduction!r}; valid choices: {', '.join(REDUCTIONS)}"
-            )
-        if not (math.isfinite(self.reg_coef) and self.reg_coef >= 0):
-            raise ValueError(f"reg_coef must be a finite number >= 0, got {self.reg_coef}")
-        if self.loss == "nll" and self.reg_coef != 0:
-            raise ValueError(f"'nll' has no regularizer; got reg_coef {self.reg_coef}")
-        if not (math.isfinite(self.uduc_tau) and self.uduc_tau > 0):
-            raise ValueError(f"tau must be > 0, got {self.uduc_tau}")
         if self.loss != "uduc" and self.uduc_tau != 1.0:
             raise ValueError(f"tau is a UDUC setting; {self.loss!r} takes none")
+        self.to_loss()  # the loss object checks the rest
+
+    def to_loss(self, **options: Any) -> Loss:
+        """The loss object of this setting (:func:`~sb3_uduc.dynamics.objective.build_loss`).
+
+        :param options: further flat loss options (``fdiv_squash``, ...; from :attr:`FitSettings.trainer_kwargs`)
+        :return: e.g. ``UDUC(coef=0.1, tau=2.0)``
+        :raises ValueError: for an invalid setting, naming it
+        """
+        flat: dict[str, Any] = {"nll_reduction": self.nll_reduction, **options}
+        if self.loss == "uduc":
+            flat["uduc_tau"] = self.uduc_tau
+        return build_loss(self.loss, reg_coef=self.reg_coef, **flat)
 
     @property
     def key(self) -> str:
@@ -88,8 +92,8 @@ class LossSetting:
         return LossSetting("nll", nll_reduction=self.nll_reduction)
 
     def trainer_kwargs(self) -> dict[str, Any]:
-        """:return: the keyword arguments of :class:`~sb3_uduc.dynamics.trainer.EnsembleTrainer`"""
-        return asdict(self)
+        """:return: the keyword arguments of :class:`~sb3_uduc.dynamics.trainer.EnsembleTrainer` (the loss object)"""
+        return {"loss": self.to_loss()}
 
 
 def parse_setting(text: str) -> LossSetting:
@@ -142,7 +146,8 @@ class FitSettings:
     :param batch_size: rows per member per gradient step
     :param rounds: training rounds
     :param steps_per_round: gradient-step cap per round
-    :param trainer_kwargs: further :class:`~sb3_uduc.dynamics.trainer.EnsembleTrainer` arguments
+    :param trainer_kwargs: further :class:`~sb3_uduc.dynamics.trainer.EnsembleTrainer` arguments (flat loss
+        options such as ``fdiv_squash`` go into every setting's loss object)
     """
 
     ensemble_size: int = 5
@@ -230,14 +235,15 @@ def fit_ensemble(
         hidden_sizes=fit.hidden,
         device="cpu",
     )
+    loss_options, other = split_loss_options(fit.trainer_kwargs)
     trainer = EnsembleTrainer(
         ens,
+        loss=setting.to_loss(**loss_options),
         lr=fit.lr,
         batch_size=fit.batch_size,
         max_steps=fit.steps_per_round,
         seed=int(seed),
-        **setting.trainer_kwargs(),
-        **dict(fit.trainer_kwargs),
+        **other,
     )
     info: dict[str, float] = {}
     for _ in range(fit.rounds):

@@ -12,6 +12,7 @@ from dataclasses import dataclass, replace
 from typing import Any
 
 from sb3_uduc.control.cem import CEMPlanner
+from sb3_uduc.dynamics.losses import NLL, UDUC, Loss
 from sb3_uduc.dynamics.physics_ensemble import CartpolePhysicsEnsemble
 from sb3_uduc.envs.cartpole import (
     MAX_EPISODE_STEPS,
@@ -61,6 +62,21 @@ class ModelSpec:
         if self.method != "uduc":
             return f"{self.method}[B={self.ensemble_size}]"
         return f"uduc[B={self.ensemble_size},tau={self.tau:g},self={int(self.self_regularization)}]"
+
+    def loss(self, nll_reduction: str = "mean") -> Loss:
+        """The loss a trained method's ensemble is fitted with: Eq. 3 exactly (coefficient 1), or the NLL.
+
+        :param nll_reduction: NLL reduction over the state dims, ``"mean"`` or ``"sum"``
+        :return: ``UDUC(coef=1.0, tau=..., self_regularization=...)`` for ``"uduc"``, ``NLL()`` for ``"ensemble"``
+        :raises ValueError: for a fixed method (``"single"``, ``"uniform"``)
+        """
+        if self.method == "uduc":
+            return UDUC(
+                coef=1.0, tau=self.tau, self_regularization=self.self_regularization, reduction=nll_reduction
+            )
+        if self.method == "ensemble":
+            return NLL(reduction=nll_reduction)
+        raise ValueError(f"{self.method!r} is a fixed ensemble; it is not trained with a loss")
 
 
 @dataclass(frozen=True)

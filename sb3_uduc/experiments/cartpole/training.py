@@ -53,10 +53,7 @@ def train_model(spec: ModelSpec, cfg: StudyConfig, seed: int) -> dict[str, Any]:
     ensemble = build_ensemble(spec, cfg, seed)
     trainer = PhysicsEnsembleTrainer(
         ensemble,
-        loss="uduc" if spec.method == "uduc" else "nll",
-        uduc_tau=spec.tau,
-        self_regularization=spec.self_regularization,
-        nll_reduction=cfg.nll_reduction,
+        loss=spec.loss(cfg.nll_reduction),
         target_rho=cfg.target_rho,
         lr=cfg.lr,
         batch_size=cfg.batch_size,
