@@ -406,3 +406,57 @@ def test_results_md_quotes_the_committed_rl_cells(cells: Path) -> None:
     start = text.index(f"<!-- rl-{marker} -->\n") + len(f"<!-- rl-{marker} -->\n")
     assert text[start : text.index(f"<!-- /rl-{marker} -->")] == rl_markdown(cells)
     assert {r["timesteps"] for r in read_rows(cells)} == {20_000}
+
+
+def _tiny_learner(loss: str, coef: float, path: Path) -> Path:
+    from sb3_uduc import SACWithModel
+
+    model = SACWithModel(
+        "UDUC/CartpoleBalance-v0",
+        zoo_variant=None,
+        seed=0,
+        model_loss=loss,
+        reg_coef=coef,
+        learning_starts=50,
+        model_train_freq=50,
+        rollouts_per_step=5,
+        model_max_steps=5,
+        ensemble_size=3,
+        model_hidden=[16],
+        epoch_length=100,
+        policy_kwargs={"net_arch": [16]},
+    )
+    model.learn(120)
+    model.save(path)
+    return path
+
+
+def test_model_check_trained_scores_saved_ensembles_in_one_unit(cartpole, tmp_path, capsys) -> None:
+    """``--trained`` scores each zip's own ensemble (no fit), pairs it with nll's of the same seed, and skips
+    a zip it has scored; with the ensemble's own normalizer as the unit the figures are the default ones."""
+    from sb3_uduc.model_check.metrics import ensemble_metrics
+    from sb3_uduc.model_check.trained import common_scale
+
+    zips = [_tiny_learner("nll", 0.0, tmp_path / "a.zip"), _tiny_learner("uduc", 0.5, tmp_path / "b.zip")]
+    out = tmp_path / "mc"
+    args = ["--env", "cartpole_balance", "--random", "--params", "pole_mass", "--values", "2"]
+    args += ["--test-steps", "100", "--perturbed-steps", "100", "--no-progress", "--out", str(out)]
+    assert check_main([*args, "--trained", *map(str, zips)]) == 0
+    rows = read_rows(out / "trained" / "rows.jsonl")
+    assert [(r["setting"], r["seed"]) for r in rows] == [("nll", 0), ("uduc:0.5", 0)]
+    assert not (out / "data" / "train.npz").exists()  # no fit, no training rows
+    assert "| uduc:0.5 |" in capsys.readouterr().out
+    assert (out / "trained" / "pole_mass.png").is_file()
+    assert check_main([*args, "--trained", *map(str, zips)]) == 0
+    assert len(read_rows(out / "trained" / "rows.jsonl")) == 2
+    assert check_main([*args, "--trained", str(tmp_path / "missing.zip")]) == 2
+    assert "no such file" in capsys.readouterr().err
+    from sb3_uduc import SACWithModel
+
+    ens = SACWithModel.load(zips[1]).ensemble
+    own = (ens.output_mean, ens.output_std)
+    assert ensemble_metrics(ens, cartpole["nominal"], scale=own) == pytest.approx(
+        ensemble_metrics(ens, cartpole["nominal"]), rel=1e-5, abs=1e-6
+    )
+    mean, std = common_scale(cartpole["nominal"])
+    assert mean.shape == std.shape == (ens.out_dim,) and bool((std > 0).all())

@@ -42,6 +42,14 @@ def build_parser() -> argparse.ArgumentParser:
         "--buffer", help="replay buffer (.pkl, train --save-replay-buffer): the nominal training rows"
     )
     p.add_argument(
+        "--trained",
+        nargs="+",
+        default=None,
+        metavar="ZIP",
+        help="saved model-based learners: score their own ensembles (no fitting) on the sets, in the nominal "
+        "set's units; rows and report in OUT/trained/, each compared with nll's ensemble of the same seed",
+    )
+    p.add_argument(
         "--settings",
         nargs="+",
         default=None,
@@ -104,14 +112,15 @@ def set_name(param: str, value: float) -> str:
 
 
 def prepare_data(
-    args: argparse.Namespace, out: Path, task: Any
+    args: argparse.Namespace, out: Path, task: Any, with_train: bool = True
 ) -> tuple[Any, dict[str, Any], dict[str, tuple[str, float]]]:
     """Collect (or reuse) the check's transitions.
 
     :param args: the parsed options
     :param out: the output folder (``data/`` holds the cached sets and ``data.json`` what they are)
     :param task: the task spec
-    :return: ``(train rows, {set name: rows}, {set name: (param, value)})``
+    :param with_train: also the nominal training rows (not needed to score trained ensembles)
+    :return: ``(train rows or None, {set name: rows}, {set name: (param, value)})``
     """
     from rich.progress import Progress
 
@@ -143,7 +152,7 @@ def prepare_data(
     policy = None if args.random else policy_from_zip(args.model)
     data_dir.mkdir(parents=True, exist_ok=True)
     jobs: list[tuple[str, dict[str, float], int, int]] = []
-    if args.buffer is None:
+    if args.buffer is None and with_train:
         jobs.append(("train", {}, args.train_steps, args.data_seed))
     jobs.append(("nominal", {}, args.test_steps, args.data_seed + 1))
     jobs += [
@@ -162,6 +171,8 @@ def prepare_data(
                 loaded[name].save(path)
             bar.advance(task_id)
     meta.write_text(json.dumps(recipe, indent=1) + "\n", encoding="utf-8")
+    if not with_train:
+        return None, loaded, set_params
     train = buffer_file_transitions(args.buffer) if args.buffer is not None else loaded.pop("train")
     return train, loaded, set_params
 
@@ -213,6 +224,9 @@ def main(argv: Sequence[str] | None = None) -> int:
             raise ValueError(f"--model {args.model}: no such file")
         if args.buffer is not None and not Path(args.buffer).is_file():
             raise ValueError(f"--buffer {args.buffer}: no such file")
+        missing = [z for z in args.trained or [] if not Path(z).is_file()]
+        if missing:
+            raise ValueError(f"--trained: no such file(s): {', '.join(missing)}")
         fit_over = {"rounds": args.rounds}
         if args.steps_per_round is not None:
             fit_over["steps_per_round"] = args.steps_per_round
@@ -224,6 +238,8 @@ def main(argv: Sequence[str] | None = None) -> int:
     out = args.out or DEFAULT_OUT / task.alias
     rows_path = out / "rows.jsonl"
     nominal = {name: spec.nominal for name, spec in task.params.items()}
+    if args.trained is not None:
+        return _main_trained(args, out, task, nominal, console)
     if not args.report_only:
         try:
             train, sets, set_params = prepare_data(args, out, task)
@@ -260,6 +276,54 @@ def main(argv: Sequence[str] | None = None) -> int:
         console.print(f"[red]error:[/red] no rows in {escape(str(rows_path))}")
         return 2
     files = write_report(rows, out, nominal)
+    print(markdown_table(summarize(rows)), end="")
+    console.print("Files: " + ", ".join(escape(str(f)) for f in files))
+    return 0
+
+
+def _main_trained(
+    args: argparse.Namespace, out: Path, task: Any, nominal: dict[str, float], console: Any
+) -> int:
+    """``model-check --trained``: score the saved learners' own ensembles (:mod:`sb3_uduc.model_check.trained`).
+
+    :param args: the parsed options
+    :param out: the check's folder (its ``data/`` is shared with fits; rows and report go to ``out/trained``)
+    :param task: the task spec
+    :param nominal: parameter -> nominal value (figures)
+    :param console: where errors go
+    :return: exit code
+    """
+    import torch
+    from rich.markup import escape
+    from rich.progress import Progress
+
+    from sb3_uduc.model_check.check import read_rows
+    from sb3_uduc.model_check.report import markdown_table, summarize, write_report
+    from sb3_uduc.model_check.trained import check_trained
+
+    folder = out / "trained"
+    rows_path = folder / "rows.jsonl"
+    if not args.report_only:
+        try:
+            _, sets, set_params = prepare_data(args, out, task, with_train=False)
+        except ValueError as exc:
+            console.print(f"[red]error:[/red] {escape(str(exc))}")
+            return 2
+        torch.set_num_threads(1)
+        with Progress(disable=args.no_progress) as bar:
+            task_id = bar.add_task("scoring trained ensembles", total=len(args.trained))
+            try:
+                check_trained(
+                    args.trained, sets, rows_path, set_params, on_row=lambda _r: bar.advance(task_id)
+                )
+            except ValueError as exc:
+                console.print(f"[red]error:[/red] {escape(str(exc))}")
+                return 2
+    rows = read_rows(rows_path)
+    if not rows:
+        console.print(f"[red]error:[/red] no rows in {escape(str(rows_path))}")
+        return 2
+    files = write_report(rows, folder, nominal)
     print(markdown_table(summarize(rows)), end="")
     console.print("Files: " + ", ".join(escape(str(f)) for f in files))
     return 0

@@ -58,13 +58,18 @@ def spearman(a: np.ndarray, b: np.ndarray) -> float:
 
 @torch.no_grad()
 def ensemble_metrics(
-    ensemble: ProbabilisticEnsemble, data: Transitions, chunk: int = 10_000
+    ensemble: ProbabilisticEnsemble,
+    data: Transitions,
+    chunk: int = 10_000,
+    scale: tuple[Tensor, Tensor] | None = None,
 ) -> dict[str, float]:
     """The check's figures (:data:`METRICS`) of ``ensemble`` on ``data``.
 
     :param ensemble: a fitted ensemble (its normalizers are those of its last training round)
     :param data: the transitions to score
     :param chunk: rows per forward pass
+    :param scale: per-output-dim ``(mean, std)`` in original units to express the figures in (ensembles
+        trained on different data compare in one unit); ``None``: the ensemble's own output normalizer
     :return: ``{metric: value}``
     """
     ens = ensemble
@@ -72,7 +77,11 @@ def ensemble_metrics(
     obs, act, nxt, rew = (torch.as_tensor(a, device=device) for a in data.arrays())
     x = ens.normalize_inputs(obs, act)
     y_raw = ens.targets(obs, nxt, rew)
-    y = ens.normalize_targets(y_raw)
+    if scale is None:
+        y = ens.normalize_targets(y_raw)
+    else:
+        scale_mean, scale_std = (torch.as_tensor(t, device=device, dtype=y_raw.dtype) for t in scale)
+        y = (y_raw - scale_mean) / scale_std
     n_members, n_rows = ens.ensemble_size, x.shape[0]
     sq_member = torch.zeros(n_members, dtype=torch.float64, device=device)
     nll_member = torch.zeros(n_members, dtype=torch.float64, device=device)
@@ -82,6 +91,9 @@ def ensemble_metrics(
     log_b = math.log(n_members)
     for start in range(0, n_rows, chunk):
         mean, logvar = ens(x[start : start + chunk])  # [B, n, D]
+        if scale is not None:  # standardized by the ensemble -> original units -> standardized by ``scale``
+            mean, logvar = ens.denormalize(mean, logvar)
+            mean, logvar = (mean - scale_mean) / scale_std, logvar - 2.0 * torch.log(scale_std)
         yc = y[start : start + chunk]
         diff = mean - yc
         sq_member += diff.square().mean(dim=-1).sum(dim=1).double()
