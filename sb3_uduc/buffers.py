@@ -4,27 +4,37 @@ MBPO keeps two datasets (paper Algorithm 1/3): ``D_env`` (real transitions, SB3'
 ``replay_buffer``) and ``D_model`` (model rollouts). Synthetic data lives in a
 :class:`ModelReplayBuffer` -- an SB3 :class:`~stable_baselines3.common.buffers.ReplayBuffer` with a
 vectorized batch write and a resize that keeps the newest data -- and never enters the real buffer.
-:class:`MixedReplaySampler` is the object SAC's ``train()`` samples from: each batch takes
-``int(real_ratio * batch_size)`` rows from the real buffer and the rest from the synthetic one.
+
+The real buffer is a :class:`MixedReplayBuffer` (or :class:`MixedNStepReplayBuffer`, or the mixed-sampling
+subclass :func:`mixed_buffer_class` makes of any other ``ReplayBuffer`` subclass): SB3's own storage of real
+transitions whose ``sample()`` -- what every SB3 / sb3-contrib off-policy ``train()`` calls -- draws
+``int(real_ratio * batch_size)`` rows from itself and the rest from the synthetic buffer, the way SB3's
+``HerReplayBuffer`` does its relabelling inside ``sample()``. It stores, fits the model on and saves only real
+rows: the file ``save_replay_buffer`` writes is the one SB3 writes for the plain buffer it extends, byte for byte.
 
 Conventions are SB3's: observations raw (unnormalized), actions scaled to ``[-1, 1]``.
 """
 
 from __future__ import annotations
 
-from typing import Any
+from typing import TYPE_CHECKING, Any, ClassVar
 
 import numpy as np
 import torch as th
 from gymnasium import spaces
-from stable_baselines3.common.buffers import ReplayBuffer
+from stable_baselines3.common.buffers import NStepReplayBuffer, ReplayBuffer
 from stable_baselines3.common.type_aliases import ReplayBufferSamples
 from stable_baselines3.common.vec_env import VecNormalize
 
 __all__ = [
-    "MixedReplaySampler",
+    "MixedNStepReplayBuffer",
+    "MixedReplayBuffer",
+    "MixedSampling",
     "ModelReplayBuffer",
+    "as_mixed",
     "buffer_transitions",
+    "concat_samples",
+    "mixed_buffer_class",
     "sample_observations",
     "with_discounts",
 ]
@@ -53,8 +63,27 @@ class ModelReplayBuffer(ReplayBuffer):
     ) -> None:
         if int(buffer_size) < 1:
             raise ValueError(f"buffer_size must be >= 1, got {buffer_size!r}")
-        super().__init__(
-            int(buffer_size),
+        self._allocate(int(buffer_size), observation_space, action_space, device)
+        #: total number of transitions ever written (including overwritten ones)
+        self.n_added = 0
+
+    def _allocate(
+        self,
+        buffer_size: int,
+        observation_space: spaces.Space,
+        action_space: spaces.Space,
+        device: th.device | str,
+    ) -> None:
+        """Empty storage of ``buffer_size`` rows, built by SB3's own constructor (its arrays, dtypes and checks).
+
+        :param buffer_size: capacity in transitions
+        :param observation_space: observation space
+        :param action_space: action space
+        :param device: torch device of the sampled tensors
+        """
+        ReplayBuffer.__init__(
+            self,
+            buffer_size,
             observation_space,
             action_space,
             device=device,
@@ -62,8 +91,6 @@ class ModelReplayBuffer(ReplayBuffer):
             optimize_memory_usage=False,
             handle_timeout_termination=False,
         )
-        #: total number of transitions ever written (including overwritten ones)
-        self.n_added = 0
 
     def add_batch(
         self,
@@ -126,16 +153,7 @@ class ModelReplayBuffer(ReplayBuffer):
         data = buffer_transitions(self)
         keep = min(len(data["obs"]), buffer_size)
         data = {k: v[len(v) - keep :] for k, v in data.items()}
-        self.buffer_size = buffer_size
-        self.observations = np.zeros((buffer_size, 1, *self.obs_shape), dtype=self.observations.dtype)
-        self.next_observations = np.zeros(
-            (buffer_size, 1, *self.obs_shape), dtype=self.next_observations.dtype
-        )
-        self.actions = np.zeros((buffer_size, 1, self.action_dim), dtype=self.actions.dtype)
-        self.rewards = np.zeros((buffer_size, 1), dtype=np.float32)
-        self.dones = np.zeros((buffer_size, 1), dtype=np.float32)
-        self.timeouts = np.zeros((buffer_size, 1), dtype=np.float32)
-        self.pos, self.full = 0, False
+        self._allocate(buffer_size, self.observation_space, self.action_space, self.device)
         n_added = self.n_added
         self.add_batch(data["obs"], data["next_obs"], data["actions"], data["rewards"], data["dones"])
         self.n_added = n_added
@@ -190,40 +208,66 @@ def sample_observations(buffer: ReplayBuffer, n: int, rng: np.random.Generator |
     return np.array(buffer.observations[t, env_idx])
 
 
-class MixedReplaySampler:
-    """What SAC samples from during :meth:`SACWithModel.train`: real and synthetic data in a fixed ratio.
+if TYPE_CHECKING:
+    _BufferBase = ReplayBuffer
+else:
+    _BufferBase = object
 
-    ``sample(batch_size)`` draws ``n_real = int(real_ratio * batch_size)`` transitions from the real
-    buffer and ``batch_size - n_real`` from the synthetic buffer (MBPO's convention, floor), then
-    concatenates them (real rows first). While the synthetic buffer is empty every row is real. Any
-    algorithm whose ``train()`` calls ``self.replay_buffer.sample(batch_size, env=...)`` can use it.
+#: Attributes of the mixing itself: never pickled (:meth:`MixedSampling.real_buffer`).
+_MIXING_ATTRIBUTES = frozenset({"synthetic_buffer", "real_ratio", "synthetic_discount", "last_counts"})
 
-    With an n-step real buffer (SB3's ``NStepReplayBuffer``: ``n_steps > 1``) the real rows carry their
-    bootstrap ``discounts`` (``gamma ** k``, k <= n); the synthetic rows are one-step model transitions, so
-    their discount is ``gamma`` (given as ``gamma``): each row's TD target is then its own k-step target.
 
-    :param real_buffer: the algorithm's real replay buffer (``D_env``)
-    :param synthetic_buffer: the model buffer (``D_model``)
-    :param real_ratio: fraction of each batch drawn from the real buffer, in ``[0, 1]``
-    :param gamma: the one-step discount of the synthetic rows when the real rows carry ``discounts``
-        (``None``: mixing n-step real rows with synthetic rows is an error)
+class MixedSampling(_BufferBase):
+    """Mixed real/synthetic sampling for an SB3 replay buffer class; first in the bases (``MixedReplayBuffer``).
+
+    The buffer stores real transitions exactly as its SB3 class does (``add``, ``size``, the arrays: what the
+    model is fit on and rollouts start from). :meth:`sample` -- what SB3's ``train()`` calls -- draws
+    ``n_real = int(real_ratio * batch_size)`` rows from that storage (its class's own ``sample``: n-step
+    returns included) and ``batch_size - n_real`` from the attached synthetic buffer (MBPO's convention,
+    floor), then concatenates them, real rows first. Without a synthetic buffer, or while it is empty, every row
+    is real; while the real storage is empty, every row is synthetic.
+
+    With n-step real rows (``NStepReplayBuffer``) the real rows carry their bootstrap ``discounts``
+    (``gamma ** k``, k <= n); the synthetic rows are one-step model transitions, so their discount is
+    ``synthetic_discount`` (the learner's ``gamma``): each row's TD target is then its own k-step target.
+
+    ``save_replay_buffer`` pickles :meth:`real_buffer`: the plain :attr:`real_buffer_class` buffer (SB3's file,
+    byte for byte); :func:`as_mixed` turns such a buffer back into the mixed one. A pickle or a copy of the mixed
+    buffer itself holds the real rows and no mixing (no synthetic buffer) either.
     """
 
-    def __init__(
-        self,
-        real_buffer: ReplayBuffer,
-        synthetic_buffer: ReplayBuffer,
-        real_ratio: float,
-        gamma: float | None = None,
+    #: the SB3 buffer class whose storage and pickled form this is
+    real_buffer_class: ClassVar[type[ReplayBuffer]] = ReplayBuffer
+    #: the synthetic buffer (``D_model``), ``None``: every row real
+    synthetic_buffer: ReplayBuffer | None
+    #: fraction of each batch drawn from the real storage, in ``[0, 1]``
+    real_ratio: float
+    #: one-step discount of the synthetic rows when the real rows carry ``discounts`` (``None``: refused)
+    synthetic_discount: float | None
+    #: rows drawn from the real and the synthetic buffer by the last :meth:`sample`
+    last_counts: tuple[int, int]
+
+    def __init__(self, *args: Any, **kwargs: Any) -> None:
+        super().__init__(*args, **kwargs)
+        self.set_mixing(None, 1.0)
+
+    def set_mixing(
+        self, synthetic_buffer: ReplayBuffer | None, real_ratio: float, gamma: float | None = None
     ) -> None:
+        """Attach the synthetic buffer and set the real fraction of each batch.
+
+        :param synthetic_buffer: the model buffer (``D_model``); ``None``: every row real
+        :param real_ratio: fraction of each batch drawn from the real storage, in ``[0, 1]``
+        :param gamma: the one-step discount of the synthetic rows when the real rows carry ``discounts``
+            (``None``: mixing n-step real rows with synthetic rows is an error)
+        :raises ValueError: for a ``real_ratio`` outside ``[0, 1]``
+        """
         if not 0.0 <= float(real_ratio) <= 1.0:
             raise ValueError(f"real_ratio must be in [0, 1], got {real_ratio!r}")
-        self.real_buffer = real_buffer
         self.synthetic_buffer = synthetic_buffer
         self.real_ratio = float(real_ratio)
-        self.gamma = None if gamma is None else float(gamma)
-        #: rows drawn from each buffer by the last :meth:`sample`
-        self.last_counts: tuple[int, int] = (0, 0)
+        self.synthetic_discount = None if gamma is None else float(gamma)
+        self.last_counts = getattr(self, "last_counts", (0, 0))
 
     def split(self, batch_size: int) -> tuple[int, int]:
         """How many rows of a batch come from each buffer right now.
@@ -231,42 +275,130 @@ class MixedReplaySampler:
         :param batch_size: batch size
         :return: ``(n_real, n_synthetic)``
         """
-        if self.synthetic_buffer.size() == 0:
+        synthetic = self.synthetic_buffer
+        if synthetic is None or synthetic.size() == 0:
             return batch_size, 0
-        if self.real_buffer.size() == 0:
+        if self.size() == 0:
             return 0, batch_size
         n_real = int(self.real_ratio * batch_size)
         return n_real, batch_size - n_real
 
+    def sample_real(self, batch_size: int, env: VecNormalize | None = None) -> ReplayBufferSamples:
+        """Sample real rows only (the SB3 class's own ``sample``).
+
+        :param batch_size: number of transitions
+        :param env: the ``VecNormalize`` wrapper, if any
+        :return: SB3 ``ReplayBufferSamples``
+        """
+        return super().sample(batch_size, env=env)
+
     def sample(self, batch_size: int, env: VecNormalize | None = None) -> ReplayBufferSamples:
-        """Sample a mixed batch.
+        """Sample a mixed batch: the real rows first (drawn first), then the synthetic ones.
 
         :param batch_size: number of transitions
         :param env: the ``VecNormalize`` wrapper, if any (normalizes observations/rewards of both parts)
-        :return: SB3 ``ReplayBufferSamples`` with ``batch_size`` rows (real rows first)
+        :return: SB3 ``ReplayBufferSamples`` with ``batch_size`` rows
         """
         n_real, n_syn = self.split(batch_size)
         self.last_counts = (n_real, n_syn)
         parts = []
         if n_real > 0:
-            parts.append(self.real_buffer.sample(n_real, env=env))
+            parts.append(self.sample_real(n_real, env=env))
         if n_syn > 0:
+            assert self.synthetic_buffer is not None
             parts.append(self.synthetic_buffer.sample(n_syn, env=env))
         if len(parts) == 1:
             return parts[0]
-        if self.gamma is not None and parts[0].discounts is not None and parts[1].discounts is None:
-            parts[1] = with_discounts(parts[1], self.gamma)
+        gamma = self.synthetic_discount
+        if gamma is not None and parts[0].discounts is not None and parts[1].discounts is None:
+            parts[1] = with_discounts(parts[1], gamma)
         return concat_samples(parts)
 
-    def size(self) -> int:
-        """:return: number of transitions available (real + synthetic)"""
-        return self.real_buffer.size() + self.synthetic_buffer.size()
+    def real_buffer(self) -> ReplayBuffer:
+        """The real buffer as its plain SB3 class, over the same storage (no copy): what ``save_replay_buffer`` pickles.
 
-    def __getattr__(self, name: str) -> Any:
-        # Anything else (e.g. ``device``, ``n_envs``) is the real buffer's.
-        if name in {"real_buffer", "synthetic_buffer"}:
-            raise AttributeError(name)
-        return getattr(self.real_buffer, name)
+        :return: a :attr:`real_buffer_class` instance with this buffer's state minus the mixing settings (its
+            pickle is the one SB3 writes for such a buffer, byte for byte)
+        """
+        plain = object.__new__(self.real_buffer_class)
+        plain.__dict__.update(self._storage_state())
+        return plain
+
+    def _storage_state(self) -> dict[str, Any]:
+        return {k: v for k, v in self.__dict__.items() if k not in _MIXING_ATTRIBUTES}
+
+    def __reduce_ex__(self, protocol: Any) -> tuple[Any, ...]:
+        # a pickle or a copy holds the real rows only (not the synthetic buffer), and needs no import path for the
+        # classes that mixed_buffer_class() makes
+        return _mixed_from_state, (self.real_buffer_class, self._storage_state())
+
+
+def _mixed_from_state(real_buffer_class: type[ReplayBuffer], state: dict[str, Any]) -> MixedSampling:
+    plain = object.__new__(real_buffer_class)
+    plain.__dict__.update(state)
+    return as_mixed(plain)
+
+
+class MixedReplayBuffer(MixedSampling, ReplayBuffer):
+    """SB3's :class:`~stable_baselines3.common.buffers.ReplayBuffer` with mixed sampling (:class:`MixedSampling`).
+
+    The constructor's arguments are ``ReplayBuffer``'s; :meth:`~MixedSampling.set_mixing` attaches the
+    synthetic buffer.
+    """
+
+    real_buffer_class = ReplayBuffer
+
+
+class MixedNStepReplayBuffer(MixedSampling, NStepReplayBuffer):
+    """SB3's :class:`~stable_baselines3.common.buffers.NStepReplayBuffer` with mixed sampling: n-step real rows,
+    one-step synthetic rows (:class:`MixedSampling`).
+
+    The constructor's arguments are ``NStepReplayBuffer``'s; :meth:`~MixedSampling.set_mixing` attaches the
+    synthetic buffer.
+    """
+
+    real_buffer_class = NStepReplayBuffer
+
+
+_MIXED_CLASSES: dict[type[ReplayBuffer], type[ReplayBuffer]] = {
+    ReplayBuffer: MixedReplayBuffer,
+    NStepReplayBuffer: MixedNStepReplayBuffer,
+}
+
+
+def mixed_buffer_class(buffer_class: type[ReplayBuffer]) -> type[ReplayBuffer]:
+    """The mixed-sampling subclass of an SB3 replay buffer class.
+
+    :param buffer_class: ``ReplayBuffer``, ``NStepReplayBuffer`` or another subclass of ``ReplayBuffer``
+        (a :class:`MixedSampling` class is its own)
+    :return: :class:`MixedReplayBuffer`, :class:`MixedNStepReplayBuffer`, or ``Mixed<Name>`` made once per
+        class (it pickles as ``buffer_class``, so it needs no import path of its own)
+    """
+    if issubclass(buffer_class, MixedSampling):
+        return buffer_class
+    if buffer_class not in _MIXED_CLASSES:
+        name = f"Mixed{buffer_class.__name__}"
+        namespace = {"real_buffer_class": buffer_class, "__module__": __name__, "__qualname__": name}
+        _MIXED_CLASSES[buffer_class] = type(name, (MixedSampling, buffer_class), namespace)
+    return _MIXED_CLASSES[buffer_class]
+
+
+def as_mixed(buffer: ReplayBuffer) -> MixedSampling:
+    """The buffer with mixed sampling: an instance of :func:`mixed_buffer_class` of its class over the same storage.
+
+    The new object shares the buffer's arrays and state (no copy), so its real rows are the buffer's; use it in
+    place of the buffer from then on (the learners do: on the buffer SB3 builds in ``_setup_model`` and on one
+    loaded by ``load_replay_buffer``). A buffer that already mixes is returned as it is.
+
+    :param buffer: an SB3 replay buffer
+    :return: the mixed buffer (no mixing until :meth:`MixedSampling.set_mixing`)
+    """
+    if isinstance(buffer, MixedSampling):
+        return buffer
+    mixed: MixedSampling = object.__new__(mixed_buffer_class(type(buffer)))  # type: ignore[assignment]
+    mixed.__dict__.update(buffer.__dict__)  # same attribute order: the same pickle as the buffer's
+    mixed.set_mixing(None, 1.0)
+    return mixed
 
 
 def with_discounts(samples: ReplayBufferSamples, gamma: float) -> ReplayBufferSamples:

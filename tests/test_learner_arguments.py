@@ -20,7 +20,7 @@ from stable_baselines3.her import HerReplayBuffer
 from test_learners import ALL, _cls
 from test_sac_with_model import TINY
 
-from sb3_uduc.buffers import MixedReplaySampler, ModelReplayBuffer
+from sb3_uduc.buffers import MixedNStepReplayBuffer, ModelReplayBuffer, as_mixed
 
 DOC = pathlib.Path(__file__).resolve().parents[1] / "docs" / "learners.md"
 
@@ -40,22 +40,27 @@ def test_n_step_real_rows_keep_their_discounts_and_synthetic_rows_get_gamma():
         real.add(np.zeros((1, 3)), np.zeros((1, 3)), np.zeros((1, 1)), np.ones(1), np.array([done]), [{}])
     syn = ModelReplayBuffer(50, obs_space, act_space, device="cpu")
     syn.add_batch(*(np.zeros((20, 3)),) * 2, np.zeros((20, 1)), np.ones(20), np.zeros(20))
-    batch = MixedReplaySampler(real, syn, real_ratio=0.5, gamma=gamma).sample(400)
+    mixed = as_mixed(real)
+    assert isinstance(mixed, MixedNStepReplayBuffer)
+    mixed.set_mixing(syn, real_ratio=0.5, gamma=gamma)
+    batch = mixed.sample(400)
     assert batch.discounts is not None and batch.discounts.shape == (400, 1)
     real_disc, syn_disc = batch.discounts[:200].flatten(), batch.discounts[200:].flatten()
     th.testing.assert_close(syn_disc, th.full((200,), gamma))
     allowed = th.tensor([gamma**k for k in range(1, n + 1)])
     assert th.isclose(real_disc[:, None], allowed[None]).any(dim=1).all()  # k-step targets, k <= n
     assert (real_disc < gamma - 1e-6).any()
+    mixed.set_mixing(syn, real_ratio=0.5)
     with pytest.raises(ValueError, match="cannot mix n-step samples"):
-        MixedReplaySampler(real, syn, real_ratio=0.5).sample(64)  # without gamma the rows cannot be joined
+        mixed.sample(64)  # without gamma the rows cannot be joined
 
 
 @pytest.mark.parametrize("name", ALL)
 def test_n_steps_trains_with_mixed_batches(name):
     model = _model(name, n_steps=3)
     model.learn(150)
-    assert isinstance(model.replay_buffer, NStepReplayBuffer) and model.replay_buffer.n_steps == 3
+    assert isinstance(model.replay_buffer, MixedNStepReplayBuffer) and model.replay_buffer.n_steps == 3
+    assert model.replay_buffer_class is NStepReplayBuffer  # SB3's choice, as its zip records it
     assert model._n_model_updates == 1 and model.synthetic_buffer.size() > 0
 
 
@@ -93,6 +98,23 @@ def test_plain_buffer_class_and_no_timeout_handling_train():
     )
     model.learn(150)
     assert not model.replay_buffer.handle_timeout_termination and model.synthetic_buffer.size() > 0
+
+
+class Mine(ReplayBuffer):
+    """A user's ReplayBuffer subclass (module level: a pickle names it)."""
+
+
+def test_another_replay_buffer_subclass_trains_and_saves_as_itself(tmp_path):
+    import pickle
+
+    model = _model("sac", replay_buffer_class=Mine)
+    model.learn(150)
+    assert isinstance(model.replay_buffer, Mine) and type(model.replay_buffer).__name__ == "MixedMine"
+    assert (
+        model.replay_buffer.synthetic_buffer is model.synthetic_buffer and model.synthetic_buffer.size() > 0
+    )
+    model.save_replay_buffer(tmp_path / "rb.pkl")
+    assert type(pickle.loads((tmp_path / "rb.pkl").read_bytes())) is Mine
 
 
 # --------------------------------------------------------------------------- policy types

@@ -19,7 +19,7 @@ import pytest
 import torch as th
 from test_sac_with_model import TINY
 
-from sb3_uduc.buffers import ModelReplayBuffer
+from sb3_uduc.buffers import MixedSampling, ModelReplayBuffer
 from sb3_uduc.learners import LEARNERS, get_learner, make_model_free, model_free_defaults
 from sb3_uduc.model_based import COMMON_MODEL_DEFAULTS, ModelBasedMixin, UnknownOptionError
 
@@ -139,17 +139,22 @@ def test_learns_with_mixed_batches_and_round_trips_the_ensemble(name, tmp_path):
     assert "model/holdout_mse" in logged and f"time/{key}" in logged
 
     calls = {"real": 0, "syn": 0}
-    for which, buffer in (("real", model.replay_buffer), ("syn", model.synthetic_buffer)):
-        original = buffer.sample
+    # the real buffer's sample() mixes; its real draws are sample_real()
+    assert isinstance(model.replay_buffer, MixedSampling)
+    for which, buffer, method in (
+        ("real", model.replay_buffer, "sample_real"),
+        ("syn", model.synthetic_buffer, "sample"),
+    ):
+        original = getattr(buffer, method)
 
         def counted(n, env=None, _which=which, _original=original):
             calls[_which] += n
             return _original(n, env=env)
 
-        buffer.sample = counted
+        setattr(buffer, method, counted)
     model.train(gradient_steps=3, batch_size=40)  # the learner's own train(), on mixed batches
     assert calls == {"real": 3 * 10, "syn": 3 * 30}
-    del model.replay_buffer.sample, model.synthetic_buffer.sample
+    del model.replay_buffer.sample_real, model.synthetic_buffer.sample
 
     path = tmp_path / "model.zip"
     model.save(path)

@@ -8,9 +8,10 @@ import numpy as np
 import pytest
 import torch as th
 from stable_baselines3 import SAC
+from stable_baselines3.common.buffers import ReplayBuffer
 from stable_baselines3.common.callbacks import BaseCallback, CallbackList
 
-from sb3_uduc.buffers import MixedReplaySampler, ModelReplayBuffer
+from sb3_uduc.buffers import MixedReplayBuffer, ModelReplayBuffer, as_mixed
 from sb3_uduc.callbacks import ModelRolloutCallback, rollout_length
 from sb3_uduc.dynamics.losses import NLL
 from sb3_uduc.envs.cartpole import cartpole_terminated
@@ -107,8 +108,11 @@ def test_uduc_cartpole_terminations_reach_the_synthetic_buffer():
 def test_mixed_batches_have_the_requested_real_fraction():
     model = _tiny(real_ratio=0.25)
     model.learn(200)
+    buffer = model.replay_buffer
+    assert isinstance(buffer, MixedReplayBuffer) and buffer.synthetic_buffer is model.synthetic_buffer
+    assert model.replay_buffer_class is ReplayBuffer  # SB3's choice, as recorded in the zip, is unchanged
     calls = {"real": 0, "syn": 0}
-    real_sample, syn_sample = model.replay_buffer.sample, model.synthetic_buffer.sample
+    real_sample, syn_sample = buffer.sample_real, model.synthetic_buffer.sample
 
     def count(name, fn):
         def wrapped(n, env=None):
@@ -117,24 +121,75 @@ def test_mixed_batches_have_the_requested_real_fraction():
 
         return wrapped
 
-    model.replay_buffer.sample = count("real", real_sample)
+    buffer.sample_real = count("real", real_sample)
     model.synthetic_buffer.sample = count("syn", syn_sample)
     model.train(gradient_steps=3, batch_size=40)
-    assert calls == {"real": 3 * 10, "syn": 3 * 30}
-    assert model.replay_buffer.__class__.__name__ == "ReplayBuffer"  # restored after train()
+    assert calls == {"real": 3 * 10, "syn": 3 * 30} and buffer.last_counts == (10, 30)
+    assert model.replay_buffer is buffer and buffer.size() == 200  # it holds the real rows only
+    model.real_ratio = 0.5  # the learner's option is read at every train()
+    model.train(gradient_steps=1, batch_size=40)
+    assert buffer.last_counts == (20, 20)
 
-    # the sampler itself, with marked data: real rewards +1, synthetic -1
-    real = type(model.replay_buffer)(50, model.observation_space, model.action_space, device="cpu")
+    # the buffer itself, with marked data: real rewards +1, synthetic -1
+    real = MixedReplayBuffer(50, model.observation_space, model.action_space, device="cpu")
     for _ in range(50):
         real.add(np.zeros((1, 3)), np.zeros((1, 3)), np.zeros((1, 1)), np.ones(1), np.zeros(1), [{}])
+    assert int((real.sample(64).rewards > 0).sum()) == 64  # nothing attached: every row real
     syn = ModelReplayBuffer(50, model.observation_space, model.action_space, device="cpu")
     syn.add_batch(np.zeros((50, 3)), np.zeros((50, 3)), np.zeros((50, 1)), -np.ones(50), np.zeros(50))
-    batch = MixedReplaySampler(real, syn, real_ratio=0.05).sample(256)
+    real.set_mixing(syn, real_ratio=0.05)
+    batch = real.sample(256)
     assert batch.rewards.shape == (256, 1) and int((batch.rewards > 0).sum()) == int(0.05 * 256)
     empty = ModelReplayBuffer(5, model.observation_space, model.action_space, device="cpu")
-    assert int((MixedReplaySampler(real, empty, 0.05).sample(64).rewards > 0).sum()) == 64
+    real.set_mixing(empty, 0.05)
+    assert int((real.sample(64).rewards > 0).sum()) == 64
     with pytest.raises(ValueError, match="real_ratio"):
-        MixedReplaySampler(real, syn, 1.5)
+        real.set_mixing(syn, 1.5)
+
+
+def test_the_real_buffer_saves_as_sb3s_plain_buffer(tmp_path):
+    """``save_replay_buffer`` writes SB3's file for the plain buffer (no synthetic rows): byte for byte what SB3
+    writes for it, loadable by a model-free SAC; loading it back mixes again."""
+    import pickle
+
+    model = _tiny()
+    model.learn(150)
+    model.save_replay_buffer(tmp_path / "rb.pkl")
+    plain = pickle.loads((tmp_path / "rb.pkl").read_bytes())
+    assert type(plain) is ReplayBuffer and plain.size() == 150 and not hasattr(plain, "synthetic_buffer")
+    sac = SAC("MlpPolicy", "Pendulum-v1", policy_kwargs={"net_arch": [8]}, buffer_size=10)
+    sac.load_replay_buffer(tmp_path / "rb.pkl")
+    np.testing.assert_array_equal(sac.replay_buffer.observations, model.replay_buffer.observations)
+    sac.save_replay_buffer(tmp_path / "sb3.pkl")
+    assert (tmp_path / "sb3.pkl").read_bytes() == (tmp_path / "rb.pkl").read_bytes()
+    fresh = _tiny()
+    fresh.load_replay_buffer(tmp_path / "rb.pkl")
+    assert isinstance(fresh.replay_buffer, MixedReplayBuffer) and fresh.replay_buffer.size() == 150
+    assert fresh.replay_buffer.synthetic_buffer is fresh.synthetic_buffer
+    assert fresh.synthetic_buffer.size() == model.synthetic_buffer.size() > 0  # the file beside it
+    # a pickle or a copy of the mixed buffer itself holds no synthetic buffer either
+    again = pickle.loads(pickle.dumps(model.replay_buffer))
+    assert type(again) is MixedReplayBuffer and again.synthetic_buffer is None and again.size() == 150
+    assert as_mixed(again) is again
+
+
+def test_the_model_update_of_step_k_sees_the_k_minus_1_rows_before_it():
+    """The seam of the schedule (docs/ARCHITECTURE.md, "The env step"): the update runs in a callback, after the
+    env step and before SB3 stores its transition, and before the user's callbacks of the same step."""
+    seen = []
+
+    class Seen(BaseCallback):
+        def _on_step(self) -> bool:
+            if self.model._n_model_updates > len(seen):
+                seen.append((self.num_timesteps, self.model._last_model_step))
+            return True
+
+    model = _tiny()
+    fit = model.trainer.fit_buffer
+    sizes = []
+    model.trainer.fit_buffer = lambda buffer, **kw: (sizes.append(buffer.size()), fit(buffer, **kw))[1]
+    model.learn(210, callback=Seen())
+    assert sizes == [99, 199] and seen == [(100, 100), (200, 200)]
 
 
 def test_save_load_round_trip(tmp_path):

@@ -48,10 +48,10 @@ class SACWithModel(ModelBasedMixin, SAC):
 
     It adds to SAC a :class:`~sb3_uduc.dynamics.ProbabilisticEnsemble` and its trainer (loss ``nll`` = plain
     MBPO, ``l2``, ``fdiv`` or ``uduc``), a separate synthetic buffer filled by model rollouts
-    (:class:`~sb3_uduc.callbacks.ModelRolloutCallback`, added to ``learn()``) and mixed sampling: during
-    ``train()`` SAC's ``self.replay_buffer`` is a :class:`~sb3_uduc.buffers.MixedReplaySampler`
-    (``real_ratio`` real rows, the rest synthetic); everywhere else it is the real buffer, so
-    ``save_replay_buffer`` and the model fit only ever see real data (see :mod:`sb3_uduc.model_based`).
+    (:class:`~sb3_uduc.callbacks.ModelRolloutCallback`, added to ``learn()``) and mixed sampling: SAC's
+    ``self.replay_buffer`` is a :class:`~sb3_uduc.buffers.MixedReplayBuffer`, which stores the real transitions
+    and whose ``sample()`` draws ``real_ratio`` real rows and the rest synthetic, so ``save_replay_buffer`` and
+    the model fit only ever see real data (see :mod:`sb3_uduc.model_based`).
     Real transitions are checked for NaN/inf before they are stored (:class:`~sb3_uduc.guards.RealTransitionCheck`).
 
     The arguments are SAC's (described by :class:`stable_baselines3.SAC`) and the model options:
@@ -139,6 +139,7 @@ class SACWithModel(ModelBasedMixin, SAC):
     ) -> None:
         self._init_model_based(locals(), kwargs)
 
+    # SB3's construction hook (ModelBasedMixin._setup_model); then the SAC-only option checks
     def _setup_model(self) -> None:
         super()._setup_model()
         check_actor_update_interval(self)

@@ -7,12 +7,15 @@ adds, without touching the learner's own update:
   (loss ``nll`` = plain MBPO, ``l2``, ``fdiv`` or ``uduc``), fitted on the REAL replay buffer, and a separate
   synthetic buffer (:class:`~sb3_uduc.buffers.ModelReplayBuffer`) filled by
   :class:`~sb3_uduc.model_env.ModelEnv` rollouts of the current policy
-  (:class:`~sb3_uduc.model_based.rollouts.ModelRollouts`), scheduled by
-  :class:`~sb3_uduc.callbacks.ModelRolloutCallback` (added to ``learn()`` automatically);
-* mixed sampling: during ``train()`` the learner's ``self.replay_buffer`` is a
-  :class:`~sb3_uduc.buffers.MixedReplaySampler` (``real_ratio`` real rows, the rest synthetic) -- every SB3 /
-  sb3-contrib off-policy ``train()`` samples through ``self.replay_buffer.sample(batch_size, env=...)``;
-  everywhere else it is the real buffer, so ``save_replay_buffer`` and the model fit only ever see real data;
+  (:class:`~sb3_uduc.model_based.rollouts.ModelRollouts`, which also owns the schedule), triggered by
+  :class:`~sb3_uduc.callbacks.ModelRolloutCallback` (added to ``learn()`` automatically: SB3 runs callbacks
+  after the env step and before it stores the step's transition, the point MBPO's schedule has always run at;
+  see docs/ARCHITECTURE.md, "The env step");
+* mixed sampling: the learner's ``self.replay_buffer`` is a :class:`~sb3_uduc.buffers.MixedReplayBuffer` (the
+  mixed-sampling subclass of the class SB3 picked: :func:`~sb3_uduc.buffers.as_mixed`), SB3's storage of the
+  real transitions whose ``sample()`` draws ``real_ratio`` real rows and the rest synthetic -- every SB3 /
+  sb3-contrib off-policy ``train()`` samples through ``self.replay_buffer.sample(batch_size, env=...)``; it
+  stores only real rows, so ``save_replay_buffer`` and the model fit only ever see real data;
 * ``model/*`` and ``time/*`` logging, ``n_threads`` and the slow-run warning (:mod:`sb3_uduc.cpu`), the
   finiteness guards (:mod:`sb3_uduc.guards`), zoo-config defaults, and save/load of the ensemble and its
   resume state (:class:`~sb3_uduc.model_based.persistence.ModelPersistence`).
@@ -35,7 +38,7 @@ from stable_baselines3.common.callbacks import BaseCallback, CallbackList, Conve
 from stable_baselines3.common.type_aliases import MaybeCallback
 from stable_baselines3.common.utils import update_learning_rate
 
-from sb3_uduc.buffers import MixedReplaySampler, ModelReplayBuffer
+from sb3_uduc.buffers import MixedSampling, ModelReplayBuffer, as_mixed
 from sb3_uduc.callbacks import ModelRolloutCallback, rollout_length
 from sb3_uduc.cpu import resolve_threads, slow_run_warning, torch_threads
 from sb3_uduc.guards import RealTransitionCheck
@@ -148,6 +151,7 @@ class ModelBasedMixin(ModelRollouts, ModelPersistence, RealTransitionCheck, _Bas
             from sb3_uduc.devices import resolve_device
 
             params["device"] = resolve_device(params["device"], f"{name}(device=...)")
+        # SB3's constructor argument for subclasses that set attributes before _setup_model() builds the networks
         super().__init__(policy, env, _init_setup_model=False, **params)  # type: ignore[call-arg]
 
         self.env_id = env_id
@@ -158,7 +162,7 @@ class ModelBasedMixin(ModelRollouts, ModelPersistence, RealTransitionCheck, _Bas
         self.trainer = None
         self.synthetic_buffer = None
         self.model_env = None
-        #: schedule state of the rollout callback (env step of the last model update)
+        #: schedule state of the model updates (env step of the last one; :meth:`model_update_due`)
         self._last_model_step = int(self.learning_starts) - int(self.model_train_freq)
         self._n_model_updates = 0
         #: cumulative wall time (s) of model training, model rollouts and the learner's updates
@@ -257,6 +261,7 @@ class ModelBasedMixin(ModelRollouts, ModelPersistence, RealTransitionCheck, _Bas
             )
 
     # ------------------------------------------------------------------ setup
+    # SB3's pattern for an algorithm's construction (every SB3 algorithm overrides it; `load()` calls it too)
     def _setup_model(self) -> None:
         self._check_base_arguments()
         self.policy_class = layer_norm_policy_class(
@@ -265,6 +270,25 @@ class ModelBasedMixin(ModelRollouts, ModelPersistence, RealTransitionCheck, _Bas
         super()._setup_model()
         self._apply_ent_coef_lr()
         self._setup_dynamics()
+        self._mix_replay_buffer()
+
+    def _mix_replay_buffer(self) -> MixedSampling:
+        """The real replay buffer with mixed sampling, set from the learner's ``real_ratio``, ``gamma`` and
+        synthetic buffer (the options stay the learner's: :meth:`train` sets them again before every update).
+
+        SB3 builds the buffer (its class from ``replay_buffer_class``, ``n_steps``, ``replay_buffer_kwargs``);
+        it becomes its mixed-sampling subclass over the same storage (:func:`~sb3_uduc.buffers.as_mixed`), so
+        ``replay_buffer_class`` and the saved zips stay SB3's.
+
+        :return: ``self.replay_buffer``
+        """
+        buffer = self.replay_buffer
+        assert buffer is not None
+        if not isinstance(buffer, MixedSampling):
+            buffer = as_mixed(buffer)
+            self.replay_buffer = buffer
+        buffer.set_mixing(self.synthetic_buffer, float(self.real_ratio), gamma=float(self.gamma))
+        return buffer
 
     def _check_base_arguments(self) -> None:
         """Refuse, before anything is built, the base algorithm's arguments that model-based training cannot use.
@@ -319,21 +343,15 @@ class ModelBasedMixin(ModelRollouts, ModelPersistence, RealTransitionCheck, _Bas
 
     # ------------------------------------------------------------------ learner hooks
     def train(self, gradient_steps: int, batch_size: int = 64) -> None:
-        """The learner's own ``train()``, sampling mixed real/synthetic batches (``real_ratio`` real).
+        """The learner's own ``train()``; its ``self.replay_buffer.sample()`` gives mixed batches (``real_ratio`` real).
 
         :param gradient_steps: number of gradient steps
         :param batch_size: batch size of the learner's update
         """
-        real = self.replay_buffer
-        assert real is not None and self.synthetic_buffer is not None
-        self.replay_buffer = MixedReplaySampler(  # type: ignore[assignment]
-            real, self.synthetic_buffer, float(self.real_ratio), gamma=float(self.gamma)
-        )
+        assert self.synthetic_buffer is not None
+        self._mix_replay_buffer()
         t0 = time.perf_counter()
-        try:
-            self._learner_train(gradient_steps, batch_size)
-        finally:
-            self.replay_buffer = real
+        self._learner_train(gradient_steps, batch_size)
         key = self.update_timing_key
         self.timings[key] += time.perf_counter() - t0
         self.logger.record(f"time/{key}", self.timings[key])
@@ -348,6 +366,7 @@ class ModelBasedMixin(ModelRollouts, ModelPersistence, RealTransitionCheck, _Bas
         """
         super().train(gradient_steps, batch_size)
 
+    # SB3 calls it in every `train()` to apply the learning-rate schedule: the temperature's own rate is re-applied
     def _update_learning_rate(self, optimizers: list[th.optim.Optimizer] | th.optim.Optimizer) -> None:
         super()._update_learning_rate(optimizers)
         self._apply_ent_coef_lr()
@@ -361,7 +380,7 @@ class ModelBasedMixin(ModelRollouts, ModelPersistence, RealTransitionCheck, _Bas
         reset_num_timesteps: bool = True,
         progress_bar: bool | None = None,
     ) -> SelfModelBased:
-        """Train: SB3's loop plus the :class:`~sb3_uduc.callbacks.ModelRolloutCallback`.
+        """Train: SB3's loop plus the :class:`~sb3_uduc.callbacks.ModelRolloutCallback` (first of the callbacks).
 
         On a CPU device it runs with ``n_threads`` torch threads (default 1) and, before the first env step,
         warns once when the run's gradient updates are estimated (from a quick measurement) to take more than

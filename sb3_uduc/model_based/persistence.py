@@ -3,8 +3,10 @@
 * ``save()`` writes SB3's zip plus ``ensemble.pth`` (members, targets, normalizer, log-variance bounds) and
   ``trainer.optimizer.pth``; the trainer's counters and the random states of the trainer and of the model
   rollouts travel in the zip's data, so a loaded model continues the same schedule;
-* ``save_replay_buffer(path)`` writes SB3's file for the REAL buffer and, beside it, the synthetic buffer
+* ``save_replay_buffer(path)`` writes SB3's file for the REAL buffer (the plain SB3 buffer under the mixed
+  sampling, :meth:`~sb3_uduc.buffers.MixedSampling.real_buffer`) and, beside it, the synthetic buffer
   (:func:`synthetic_buffer_path`), so ``CheckpointCallback(save_replay_buffer=True)`` carries both;
+  ``load_replay_buffer`` loads both and mixes them again;
 * ``load()`` refuses, with one error naming the cause, a missing file, a file that is not a zip, a zip without
   an ensemble (saved by a model-free algorithm) and a zip of another learner (``TD3WithModel`` vs
   ``SACWithModel``).
@@ -24,7 +26,7 @@ import torch as th
 from stable_baselines3.common.save_util import load_from_pkl, save_to_pkl
 from stable_baselines3.common.type_aliases import GymEnv
 
-from sb3_uduc.buffers import ModelReplayBuffer
+from sb3_uduc.buffers import MixedSampling, ModelReplayBuffer
 from sb3_uduc.model_based.environment import env_id_of, make_env
 
 if TYPE_CHECKING:
@@ -146,6 +148,9 @@ class ModelPersistence(_Base):
         def _build_model_env(self) -> None:
             """Defined by :class:`~sb3_uduc.model_based.rollouts.ModelRollouts`."""
 
+        def _mix_replay_buffer(self) -> MixedSampling:
+            """Defined by :class:`~sb3_uduc.model_based.ModelBasedMixin`."""
+
     # ------------------------------------------------------------------ synthetic buffer
     def save_synthetic_buffer(self, path: str | pathlib.Path | io.BufferedIOBase) -> None:
         """Save the synthetic (model) buffer as a pickle, like SB3's ``save_replay_buffer`` does the real one.
@@ -169,21 +174,28 @@ class ModelPersistence(_Base):
             )
         buffer.device = self.device
         self.synthetic_buffer = buffer
+        if self.replay_buffer is not None:
+            self._mix_replay_buffer()
 
     def save_replay_buffer(
         self, path: str | pathlib.Path | io.BufferedIOBase, synthetic: bool = True
     ) -> None:
         """Save the REAL replay buffer (exactly SB3's file) and, beside it, the synthetic buffer.
 
-        With a path, the synthetic buffer goes to :func:`synthetic_buffer_path` (``rb.pkl`` ->
-        ``rb_synthetic.pkl``), so SB3's ``CheckpointCallback(save_replay_buffer=True)`` carries both and a
-        resumed run trains on the same mixed batches instead of 100 % real data until the next model update.
+        The real buffer's file is SB3's pickle of the plain buffer class under the mixed sampling
+        (:meth:`~sb3_uduc.buffers.MixedSampling.real_buffer`: a model-free algorithm loads it too). With a path,
+        the synthetic buffer goes to :func:`synthetic_buffer_path` (``rb.pkl`` -> ``rb_synthetic.pkl``), so SB3's
+        ``CheckpointCallback(save_replay_buffer=True)`` carries both and a resumed run trains on the same mixed
+        batches instead of 100 % real data until the next model update.
 
         :param path: file path or file-like object (a file-like object gets the real buffer only; use
             :meth:`save_synthetic_buffer` for the other)
         :param synthetic: also save the synthetic buffer (when there is one)
         """
-        super().save_replay_buffer(path)
+        buffer = self.replay_buffer
+        assert buffer is not None, "The replay buffer is not defined"
+        # SB3's save_replay_buffer is save_to_pkl(path, self.replay_buffer, verbose): here of the plain buffer
+        save_to_pkl(path, buffer.real_buffer() if isinstance(buffer, MixedSampling) else buffer, self.verbose)
         if synthetic and self.synthetic_buffer is not None and isinstance(path, (str, pathlib.Path)):
             self.save_synthetic_buffer(synthetic_buffer_path(path))
 
@@ -193,7 +205,8 @@ class ModelPersistence(_Base):
         truncate_last_traj: bool = True,
         synthetic: bool = True,
     ) -> None:
-        """Load the real replay buffer (SB3's method) and, when a file sits beside it, the synthetic buffer.
+        """Load the real replay buffer (SB3's method) and, when a file sits beside it, the synthetic buffer; the
+        loaded real buffer mixes with the synthetic one again (:func:`~sb3_uduc.buffers.as_mixed`).
 
         :param path: file path or file-like object of the real buffer
         :param truncate_last_traj: SB3's meaning (only for ``HerReplayBuffer``)
@@ -208,8 +221,10 @@ class ModelPersistence(_Base):
             sibling = synthetic_buffer_path(path)
             if sibling.exists():
                 self.load_synthetic_buffer(sibling)
+        self._mix_replay_buffer()
 
     # ------------------------------------------------------------------ save / load
+    # SB3's hooks of save(): the attributes kept out of the zip's data, and the torch state dicts saved as .pth
     def _excluded_save_params(self) -> list[str]:
         return [
             *super()._excluded_save_params(),
