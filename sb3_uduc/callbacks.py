@@ -1,12 +1,16 @@
-"""The rollout callback of MBPO-style learners: it only schedules; the algorithm owns model and buffers.
+"""The rollout callback of MBPO-style learners: it only triggers; the algorithm owns the schedule, model and buffers.
 
 Every ``model_train_freq`` env steps (counted from ``learning_starts``, so with the paper's settings at
-steps 5000, 5250, ...: Algorithm 1's ``i mod F_model == 0``) :class:`ModelRolloutCallback` asks the
-algorithm to (1) train the ensemble on the REAL replay buffer (the trainer also moves the target networks),
-and (2) roll the current policy out in the model and write the synthetic transitions to the separate model
-buffer. Any SB3 off-policy algorithm that implements :class:`SupportsModelRollouts` can use it; the
-model-based learners (:class:`~sb3_uduc.model_based.ModelBasedMixin`: ``SACWithModel``, ``TD3WithModel``,
-``TQCWithModel``, ``CrossQWithModel``) add it to ``learn()`` automatically.
+steps 5000, 5250, ...: Algorithm 1's ``i mod F_model == 0``) the algorithm (1) trains the ensemble on the REAL
+replay buffer (the trainer also moves the target networks), and (2) rolls the current policy out in the model
+and writes the synthetic transitions to the separate model buffer. :class:`ModelRolloutCallback` is what runs
+it, after every env step: SB3 calls callbacks right after ``env.step()``, before it stores the step's
+transition and before its ``_on_step()`` hook, and before the user's callbacks (it is the first of them), so the
+fit at step ``k`` sees the ``k - 1`` transitions before it and a user's callback at step ``k`` sees the update of
+step ``k`` (docs/ARCHITECTURE.md, "The env step", says why it is not ``_on_step()``). Any SB3 off-policy
+algorithm that implements :class:`SupportsModelRollouts` can use it; the model-based learners
+(:class:`~sb3_uduc.model_based.ModelBasedMixin`: ``SACWithModel``, ``TD3WithModel``, ``TQCWithModel``,
+``CrossQWithModel``) add it to ``learn()`` automatically.
 """
 
 from __future__ import annotations
@@ -20,23 +24,19 @@ __all__ = ["ModelRolloutCallback", "SupportsModelRollouts", "rollout_length"]
 
 @runtime_checkable
 class SupportsModelRollouts(Protocol):
-    """What the callback needs from the algorithm.
+    """What the callback needs from the algorithm: its schedule (:meth:`sync_model_schedule`,
+    :meth:`model_update_due`) and the update itself (:meth:`update_model`)."""
 
-    ``model_train_freq`` (env steps between model updates), ``learning_starts``, ``num_timesteps``,
-    ``replay_buffer``, the schedule state ``_last_model_step`` and the two work methods.
-    """
-
-    model_train_freq: int
-    learning_starts: int
-    num_timesteps: int
-    _last_model_step: int
-
-    def train_model(self) -> dict[str, float]:
-        """Fit the dynamics model on the real replay buffer."""
+    def sync_model_schedule(self) -> None:
+        """At the start of ``learn()``: restart the schedule if the step counter was reset."""
         ...
 
-    def rollout_model(self) -> dict[str, float]:
-        """Generate synthetic transitions into the model buffer."""
+    def model_update_due(self) -> bool:
+        """Whether a model update is due at the current env step."""
+        ...
+
+    def update_model(self) -> tuple[dict[str, float], dict[str, float]]:
+        """Fit the dynamics model on the real replay buffer, then fill the model buffer: ``(fit, rollouts)``."""
         ...
 
 
@@ -69,11 +69,11 @@ MIN_REAL_TRANSITIONS = 10
 
 
 class ModelRolloutCallback(BaseCallback):
-    """Schedules model training and model rollouts of an MBPO-style algorithm (see module docstring).
+    """Runs the model updates of an MBPO-style algorithm when they are due (see the module docstring).
 
-    The schedule state lives in the algorithm (``_last_model_step``), so it survives ``save``/``load`` and
-    several ``learn()`` calls; the callback holds none. It logs nothing itself: the algorithm's work
-    methods record ``model/*`` keys.
+    The schedule state lives in the algorithm (:meth:`SupportsModelRollouts.model_update_due`), so it survives
+    ``save``/``load`` and several ``learn()`` calls; the callback holds none. It logs nothing itself: the
+    algorithm's work methods record ``model/*`` keys.
 
     :param verbose: 1 prints one line per model update
     """
@@ -83,47 +83,38 @@ class ModelRolloutCallback(BaseCallback):
         #: number of model updates triggered by this callback
         self.n_model_updates = 0
 
+    def _algorithm(self) -> SupportsModelRollouts:
+        algo = self.model
+        assert isinstance(algo, SupportsModelRollouts)
+        return algo
+
+    # _init_callback, _on_training_start, _on_step: BaseCallback's hooks for subclasses (its public methods call them)
     def _init_callback(self) -> None:
         if not isinstance(self.model, SupportsModelRollouts):
             raise TypeError(
-                f"ModelRolloutCallback needs an algorithm with model_train_freq, train_model() and rollout_model() "
-                f"(e.g. SACWithModel), got {type(self.model).__name__}"
+                f"ModelRolloutCallback needs an algorithm with model_update_due() and update_model() around "
+                f"train_model() and rollout_model() (e.g. SACWithModel), got {type(self.model).__name__}"
             )
 
     def _on_training_start(self) -> None:
-        algo = self.model
-        assert isinstance(algo, SupportsModelRollouts)
-        if algo._last_model_step > algo.num_timesteps:  # learn(reset_num_timesteps=True) after an earlier run
-            algo._last_model_step = algo.learning_starts - algo.model_train_freq
+        self._algorithm().sync_model_schedule()
 
     def due(self) -> bool:
-        """Whether a model update is due now.
+        """Whether a model update is due now (the algorithm's :meth:`~SupportsModelRollouts.model_update_due`).
 
-        :return: ``True`` once ``num_timesteps >= learning_starts``, ``model_train_freq`` steps after the last
-            update, with at least :data:`MIN_REAL_TRANSITIONS` real transitions stored
+        :return: ``True`` when the algorithm's schedule says so
         """
-        algo = self.model
-        assert isinstance(algo, SupportsModelRollouts)
-        buffer = getattr(algo, "replay_buffer", None)
-        n_real = buffer.size() if buffer is not None else 0
-        return (
-            algo.num_timesteps >= algo.learning_starts
-            and algo.num_timesteps - algo._last_model_step >= algo.model_train_freq
-            and n_real >= MIN_REAL_TRANSITIONS
-        )
+        return self._algorithm().model_update_due()
 
     def _on_step(self) -> bool:
-        if not self.due():
+        algo = self._algorithm()
+        if not algo.model_update_due():
             return True
-        algo = self.model
-        assert isinstance(algo, SupportsModelRollouts)
-        algo._last_model_step = algo.num_timesteps
-        fit = algo.train_model()
-        roll = algo.rollout_model()
+        fit, roll = algo.update_model()
         self.n_model_updates += 1
         if self.verbose >= 1:
             print(
-                f"[model] step {algo.num_timesteps}: holdout_r2={fit.get('holdout_r2', float('nan')):.3f} "
+                f"[model] step {self.model.num_timesteps}: holdout_r2={fit.get('holdout_r2', float('nan')):.3f} "
                 f"holdout_mse={fit.get('holdout_mse', float('nan')):.4g} epochs={fit.get('epochs', 0):.0f} "
                 f"steps={fit.get('train_steps', 0):.0f} ({fit.get('fit_time_s', 0):.1f} s) "
                 f"rollout_length={roll.get('rollout_length', 0):.0f} "

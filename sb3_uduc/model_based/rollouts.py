@@ -3,10 +3,11 @@
 :class:`ModelRollouts` is a base of :class:`~sb3_uduc.model_based.ModelBasedMixin`: it builds the
 :class:`~sb3_uduc.dynamics.ProbabilisticEnsemble`, its :class:`~sb3_uduc.dynamics.trainer.EnsembleTrainer`, the
 synthetic :class:`~sb3_uduc.buffers.ModelReplayBuffer` and the :class:`~sb3_uduc.model_env.ModelEnv`
-(:meth:`ModelRollouts._setup_dynamics`), and does the two pieces of work the
-:class:`~sb3_uduc.callbacks.ModelRolloutCallback` schedules: :meth:`ModelRollouts.train_model` (fit on the REAL
-buffer) and :meth:`ModelRollouts.rollout_model` (roll the policy out in the model into the synthetic buffer),
-logging ``model/*``. A learner whose policy explores differently from its ``_predict(obs, deterministic=False)``
+(:meth:`ModelRollouts._setup_dynamics`), owns the schedule of the model updates
+(:meth:`ModelRollouts.model_update_due`, :meth:`ModelRollouts.update_model`, which the
+:class:`~sb3_uduc.callbacks.ModelRolloutCallback` calls after every env step) and does their two pieces of work:
+:meth:`ModelRollouts.train_model` (fit on the REAL buffer) and :meth:`ModelRollouts.rollout_model` (roll the
+policy out in the model into the synthetic buffer), logging ``model/*``. A learner whose policy explores differently from its ``_predict(obs, deterministic=False)``
 overrides :meth:`ModelRollouts._rollout_actions` (TD3 adds its exploration noise).
 """
 
@@ -22,7 +23,7 @@ import torch as th
 from gymnasium import spaces
 
 from sb3_uduc.buffers import ModelReplayBuffer, sample_observations
-from sb3_uduc.callbacks import rollout_length
+from sb3_uduc.callbacks import MIN_REAL_TRANSITIONS, rollout_length
 from sb3_uduc.guards import check_ensemble_finite
 from sb3_uduc.model_env.bounds import PredictionBounds
 from sb3_uduc.model_env.model_env import ModelEnv
@@ -56,6 +57,7 @@ class ModelRollouts(_Base):
     model_env: ModelEnv | None
     timings: dict[str, float]
     _n_model_updates: int
+    _last_model_step: int
     _obs_groups: dict[str, tuple[int, int]] | None
     # attributes set from the model options (see the learner's docstring)
     model_loss: str
@@ -202,8 +204,38 @@ class ModelRollouts(_Base):
         per_epoch = int(self.rollouts_per_step) * int(self.epoch_length) * int(length)
         return max(1, int(float(self.retain_epochs) * per_epoch))
 
-    # ------------------------------------------------------------------ model work (called by the callback)
+    # ------------------------------------------------------------------ schedule (called by the callback)
+    def sync_model_schedule(self) -> None:
+        """At the start of ``learn()``: restart the schedule when the step counter was reset below it
+        (``learn(reset_num_timesteps=True)`` after an earlier run); otherwise (a resumed run) it goes on."""
+        if self._last_model_step > self.num_timesteps:
+            self._last_model_step = int(self.learning_starts) - int(self.model_train_freq)
+
+    def model_update_due(self) -> bool:
+        """Whether a model update is due now (MBPO's ``i mod F_model == 0``, counted from ``learning_starts``).
+
+        :return: ``True`` once ``num_timesteps >= learning_starts``, ``model_train_freq`` steps after the last
+            update, with at least :data:`~sb3_uduc.callbacks.MIN_REAL_TRANSITIONS` real transitions stored
+        """
+        buffer = self.replay_buffer
+        n_real = buffer.size() if buffer is not None else 0
+        return (
+            self.num_timesteps >= self.learning_starts
+            and self.num_timesteps - self._last_model_step >= self.model_train_freq
+            and n_real >= MIN_REAL_TRANSITIONS
+        )
+
+    def update_model(self) -> tuple[dict[str, float], dict[str, float]]:
+        """One model update now: :meth:`train_model`, then :meth:`rollout_model`; the schedule restarts here.
+
+        :return: the statistics of the fit and of the rollouts
+        """
+        self._last_model_step = self.num_timesteps
+        return self.train_model(), self.rollout_model()
+
+    # ------------------------------------------------------------------ model work
     def _record(self, values: Mapping[str, float], prefix: str = "model/") -> None:
+        # BaseAlgorithm._logger: unset until learn() (the `logger` property would fail); nothing to record then
         if getattr(self, "_logger", None) is None:
             return
         for key, value in values.items():
@@ -257,9 +289,11 @@ class ModelRollouts(_Base):
         :param obs: observations (normalized when the env is a ``VecNormalize``)
         :return: actions
         """
+        # BasePolicy._predict: the policy's action on a batch of observation tensors, with no numpy round trip
         return self.policy._predict(obs, deterministic=False)
 
     def _policy_fn(self) -> Callable[[th.Tensor], th.Tensor]:
+        # SB3's VecNormalize of the training env (None without one): the policy acts on normalized observations
         vec_norm = self._vec_normalize_env
 
         def act(obs: th.Tensor) -> th.Tensor:
