@@ -4,9 +4,10 @@ A NaN that enters SAC's replay buffer surfaces thousands of steps later as torch
 ... Real()`` deep inside the actor; a NaN weight in the ensemble silently turns every model rollout into zero
 rows. These checks stop at the cause with a message that names it:
 
-* :func:`check_real_transition` (called by :class:`~sb3_uduc.SACWithModel` and :class:`~sb3_uduc.FastSAC` where
-  a real transition enters the replay buffer): the array (next observation, terminal observation, reward or
-  action), the env step and the first bad index;
+* :func:`check_real_transition` (for :class:`~sb3_uduc.SACWithModel`, the other model-based learners and
+  :class:`~sb3_uduc.FastSAC`, by :class:`RealTransitionCheck` just before a real transition enters the replay
+  buffer): the array (next observation, terminal observation, reward or action), the env step and the first
+  bad index;
 * :func:`check_ensemble_finite` (before every model fit and rollout): which parameter tensors hold NaN/inf.
 
 Finite but absurd model predictions (a reward of 1e38) are cut by the rollout bounds of
@@ -20,14 +21,21 @@ from typing import Any
 
 import numpy as np
 import torch as th
+from stable_baselines3.common.callbacks import BaseCallback, CallbackList, ConvertCallback
+from stable_baselines3.common.type_aliases import MaybeCallback
 
 __all__ = [
+    "CheckedCallbackList",
     "NonFiniteModelError",
     "NonFiniteTransitionError",
     "RealTransitionCheck",
     "check_ensemble_finite",
     "check_real_transition",
 ]
+
+#: The variables of SB3's ``collect_rollouts`` that its callbacks see in ``self.locals`` and the check reads:
+#: the step's next observations, rewards, actions as the buffer stores them (scaled), and infos.
+ROLLOUT_LOCALS = ("new_obs", "rewards", "buffer_actions", "infos")
 
 
 class NonFiniteTransitionError(ValueError):
@@ -106,29 +114,88 @@ def check_ensemble_finite(ensemble: th.nn.Module, when: str) -> None:
     )
 
 
+def check_step_transition(algorithm: Any, rollout_locals: Mapping[str, Any]) -> None:
+    """:func:`check_real_transition` on the step SB3's ``collect_rollouts`` is about to store.
+
+    :param algorithm: the algorithm (its ``num_timesteps`` and env ID go into the message)
+    :param rollout_locals: ``collect_rollouts``' variables, as its callbacks see them (:data:`ROLLOUT_LOCALS`)
+    :raises NonFiniteTransitionError: naming the array, the step and the first bad index
+    """
+    new_obs, reward, action, infos = (rollout_locals[key] for key in ROLLOUT_LOCALS)
+    step = int(getattr(algorithm, "num_timesteps", 0))
+    try:
+        check_real_transition(step, new_obs, reward, action, infos)
+    except NonFiniteTransitionError:  # only now look the env's ID up, for the message
+        from sb3_uduc.model_based.environment import env_id_of
+
+        env_id = getattr(algorithm, "env_id", None) or env_id_of(getattr(algorithm, "env", None))
+        check_real_transition(step, new_obs, reward, action, infos, env_id)
+        raise
+
+
+class CheckedCallbackList(CallbackList):
+    """The learner's callbacks, then the real transition's check: just before SB3 stores the transition.
+
+    SB3's ``collect_rollouts`` steps the env, runs the callbacks and, when they all let training go on, stores
+    the transition (``_store_transition``); this list runs the callbacks given and then, in that case only,
+    :func:`check_step_transition` on the step's variables (``self.locals``). So the check sees what it always
+    saw, at the point it always ran: after every callback of the step (the model update of
+    :class:`~sb3_uduc.callbacks.ModelRolloutCallback` included), before the row is stored.
+
+    :param callback: the callbacks of ``learn()`` (a callback, a list, a function or ``None``)
+    """
+
+    def __init__(self, callback: MaybeCallback = None) -> None:
+        if callback is None:
+            callbacks: list[BaseCallback] = []
+        elif isinstance(callback, list):
+            callbacks = list(callback)
+        elif isinstance(callback, BaseCallback):
+            callbacks = [callback]
+        else:
+            callbacks = [ConvertCallback(callback)]
+        super().__init__(callbacks)
+
+    def _on_step(self) -> bool:
+        if not super()._on_step():
+            return False  # SB3 stops before it stores this step's transition: nothing to check
+        check_step_transition(self.model, self.locals)
+        return True
+
+
 class RealTransitionCheck:
     """Mixin for SB3 off-policy algorithms: :func:`check_real_transition` before every transition is stored.
 
-    Put it before the algorithm in the bases (``class FastSAC(RealTransitionCheck, SAC)``); it overrides
-    ``_store_transition`` and then calls the algorithm's own.
+    Put it before the algorithm in the bases (``class FastSAC(RealTransitionCheck, SAC)``); its ``learn()`` runs
+    the callbacks inside a :class:`CheckedCallbackList`, which checks each step's transition after them (SB3's
+    own callback mechanism: no SB3 method is overridden). Transitions collected by calling ``collect_rollouts``
+    directly, outside ``learn()``, are not checked.
     """
 
-    def _store_transition(
+    def learn(
         self,
-        replay_buffer: Any,
-        buffer_action: np.ndarray,
-        new_obs: Any,
-        reward: np.ndarray,
-        dones: np.ndarray,
-        infos: list[dict[str, Any]],
-    ) -> None:
-        step = int(getattr(self, "num_timesteps", 0))
-        try:
-            check_real_transition(step, new_obs, reward, buffer_action, infos)
-        except NonFiniteTransitionError:  # only now look the env's ID up, for the message
-            from sb3_uduc.model_based.environment import env_id_of
+        total_timesteps: int,
+        callback: MaybeCallback = None,
+        log_interval: int = 4,
+        tb_log_name: str = "run",
+        reset_num_timesteps: bool = True,
+        progress_bar: bool = False,
+    ) -> Any:
+        """The algorithm's ``learn()``, with every real transition checked before it is stored.
 
-            env_id = getattr(self, "env_id", None) or env_id_of(getattr(self, "env", None))
-            check_real_transition(step, new_obs, reward, buffer_action, infos, env_id)
-            raise
-        super()._store_transition(replay_buffer, buffer_action, new_obs, reward, dones, infos)  # type: ignore[misc]
+        :param total_timesteps: env steps
+        :param callback: callback(s), SB3's meaning
+        :param log_interval: log every ``log_interval`` episodes
+        :param tb_log_name: tensorboard run name
+        :param reset_num_timesteps: reset the step counter
+        :param progress_bar: show a progress bar (tqdm + rich)
+        :return: the algorithm
+        """
+        return super().learn(  # type: ignore[misc]
+            total_timesteps=total_timesteps,
+            callback=CheckedCallbackList(callback),
+            log_interval=log_interval,
+            tb_log_name=tb_log_name,
+            reset_num_timesteps=reset_num_timesteps,
+            progress_bar=progress_bar,
+        )

@@ -43,6 +43,26 @@ def test_nan_in_a_real_transition_stops_at_the_step_with_the_array_named(what, l
     assert model.replay_buffer.size() == 36  # the bad row was not stored
 
 
+def test_the_check_runs_after_the_callbacks_and_only_when_the_transition_is_stored():
+    """Where ``_store_transition`` ran it: after every callback of the step (the model update included), and not
+    at all when a callback stops training at that step (SB3 then stores nothing)."""
+    from stable_baselines3.common.callbacks import BaseCallback
+
+    from sb3_uduc.guards import RealTransitionCheck
+
+    assert "_store_transition" not in vars(RealTransitionCheck)  # no SB3 method overridden for it
+    seen = []
+
+    class Last(BaseCallback):
+        def _on_step(self) -> bool:
+            seen.append(self.num_timesteps)
+            return self.num_timesteps < 37  # stop at the bad step
+
+    model = _tiny(env_id=NaNAt(37))
+    model.learn(60, callback=Last())  # no error: the bad row is never stored
+    assert seen[-1] == 37 and model.replay_buffer.size() == 36
+
+
 def test_fast_sac_checks_real_transitions_too():
     model = FastSAC("MlpPolicy", NaNAt(12), learning_starts=5, batch_size=8, policy_kwargs={"net_arch": [8]})
     with pytest.raises(NonFiniteTransitionError, match="at env step 12"):
