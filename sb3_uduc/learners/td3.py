@@ -116,6 +116,7 @@ class TD3WithModel(ModelBasedMixin, TD3):
     ) -> None:
         self._init_model_based(locals(), kwargs)
 
+    # SB3's construction hook (ModelBasedMixin._setup_model); then the exploration noise from exploration_noise
     def _setup_model(self) -> None:
         super()._setup_model()
         if self.action_noise is None and self.exploration_noise:
@@ -134,6 +135,7 @@ class TD3WithModel(ModelBasedMixin, TD3):
         :param obs: observations
         :return: scaled actions
         """
+        # BasePolicy._predict: the actor's action on a batch of observation tensors, with no numpy round trip
         actions = self.policy._predict(obs, deterministic=True)
         if not self.exploration_noise:
             return actions
