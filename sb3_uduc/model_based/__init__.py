@@ -1,10 +1,10 @@
 """The model-based wrapper: MBPO's machinery for any SB3 / sb3-contrib off-policy learner.
 
 * :mod:`~sb3_uduc.model_based.core` -- :class:`ModelBasedMixin`: construction (zoo-config defaults, option
-  checks), the rollout schedule, mixed sampling in ``train()``, ``time/*`` logging, threads and the slow-run
-  warning in ``learn()``;
-* :mod:`~sb3_uduc.model_based.rollouts` -- ensemble, trainer, synthetic buffer, ModelEnv rollouts, ``model/*``
-  logging;
+  checks), the rollout callback in ``learn()``, the mixed-sampling replay buffer
+  (:class:`~sb3_uduc.buffers.MixedReplayBuffer`), ``time/*`` logging, threads and the slow-run warning;
+* :mod:`~sb3_uduc.model_based.rollouts` -- ensemble, trainer, synthetic buffer, the schedule of the model
+  updates, ModelEnv rollouts, ``model/*`` logging;
 * :mod:`~sb3_uduc.model_based.persistence` -- save/load of the ensemble and its resume state, the synthetic
   buffer beside the replay buffer, the load errors;
 * :mod:`~sb3_uduc.model_based.options` -- the model options, their defaults and their one description, the
