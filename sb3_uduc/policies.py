@@ -61,7 +61,7 @@ class LayerNormCritic(ContinuousCritic):
         activation_fn: type[nn.Module] = nn.ReLU,
         **kwargs: Any,
     ) -> None:
-        super().__init__(
+        super().__init__(  # type: ignore[misc]  # SB3's positional order is not ours; all go by keyword
             *args, net_arch=net_arch, features_dim=features_dim, activation_fn=activation_fn, **kwargs
         )
         action_dim = get_action_dim(self.action_space)

@@ -57,8 +57,8 @@ def relu_mlp_layers(net: nn.Module) -> list[Layer] | None:
             return None
         i += 1
         norm = None
-        if i < len(modules) and type(modules[i]) is nn.LayerNorm:
-            ln = modules[i]
+        ln = modules[i] if i < len(modules) else None
+        if isinstance(ln, nn.LayerNorm) and type(ln) is nn.LayerNorm:
             if ln.weight is None or ln.bias is None or tuple(ln.normalized_shape) != (linear.out_features,):
                 return None
             norm = (ln.weight, ln.bias, float(ln.eps))

@@ -315,7 +315,8 @@ def _critic_only_step(
     next_actions, next_log_prob = _squashed_sample(
         mlp_forward(next_features, latent)[-1], mu_layer, log_std_layer, squash_eps
     )
-    ent_coef = th.exp(algo.log_ent_coef) if algo.ent_coef_optimizer is not None else algo.ent_coef_tensor
+    log_ent_coef = algo.log_ent_coef
+    ent_coef = th.exp(log_ent_coef) if log_ent_coef is not None else algo.ent_coef_tensor
     target_input = th.cat([next_features, next_actions], dim=1)
     next_q_values = mlp_forward(target_input, q_target_nets[0])[-1]
     for q_net in q_target_nets[1:]:

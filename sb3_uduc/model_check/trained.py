@@ -97,7 +97,7 @@ def check_trained(
         if digest in {r.get("model_sha256") for r in read_rows(rows_path)}:
             continue
         t0 = time.perf_counter()
-        model = load_model("auto", path)
+        model: Any = load_model("auto", path)
         setting = trained_setting(model)
         ens = model.ensemble
         scale = common_scale(sets["nominal"], ens.target)
