@@ -108,7 +108,9 @@ def report(out: Path, baseline: Path, steps: int, console: Console) -> None:
             if any("rollout_out_of_range" not in u for r in group for u in r["model_updates"])
             else sum(u["rollout_out_of_range"] for r in group for u in r["model_updates"]),
             # the baseline's wall time is that of a longer run: only this benchmark's own runs have one
-            "wall_min": [round(r["wall_s"] / 60, 1) for r in group] if name != "base" else None,
+            "wall_min": [
+                round(r["wall_s"] / 60, 1) if int(r.get("steps", steps)) <= steps else None for r in group
+            ],
         }
     (out / "summary.json").write_text(json.dumps(summary, indent=2))
     lines = [
@@ -121,7 +123,7 @@ def report(out: Path, baseline: Path, steps: int, console: Console) -> None:
         curve = " / ".join(f"{v:.0f}" for v in s["median"])
         ends = ", ".join(f"{row[-1]:.0f}" for row in s["per_seed"])
         r2 = ", ".join("" if v is None else f"{v:.2f}" for v in s["holdout_r2_at_end"])
-        wall = ", ".join(f"{w:.0f}" for w in s["wall_min"]) if s["wall_min"] else "(cut from 20k runs)"
+        wall = ", ".join("(cut)" if w is None else f"{w:.0f}" for w in s["wall_min"])  # cut: a longer run's
         means = ", ".join(f"{np.mean(row):.0f}" for row in s["per_seed"])
         cut = s["rows_cut"]
         cut_text = "not logged" if cut is None else f"{cut:.0f}"
