@@ -163,26 +163,7 @@ def unchecked_fast_sac_train(algo: SAC, gradient_steps: int, batch_size: int) ->
 
             # Critic loss 0.5 * sum of MSEs, gradients and step
             critic_input = th.cat([obs_features, data.actions], dim=1)
-            mse_norm = 2.0 / target_q_values.numel()
-            critic_loss: th.Tensor | None = None
-            for q_net in q_nets:
-                q_norms: NormCache = []
-                acts = mlp_forward(critic_input, q_net, q_norms)
-                current_q = acts[-1]
-                mse = F.mse_loss(current_q, target_q_values)
-                critic_loss = mse if critic_loss is None else critic_loss + mse
-                # mse_loss backward: norm * (input - target) * grad_output, grad_output = 0.5
-                mlp_backward(
-                    (current_q - target_q_values).mul_(mse_norm).mul_(0.5),
-                    acts,
-                    q_net,
-                    weight_grads=True,
-                    input_grad=False,
-                    norms=q_norms,
-                )
-            assert critic_loss is not None
-            critic_losses.append(0.5 * critic_loss)
-            critic_step.step()
+            critic_losses.append(_critic_update(critic_input, target_q_values, q_nets, critic_step))
 
             # Actor loss with the updated critic
             actions_pi = actions[:n]
@@ -325,6 +306,20 @@ def _critic_only_step(
     target_q_values = data.rewards + (1 - data.dones) * discounts * next_q_values  # type: ignore[attr-defined]
     obs_features = actor.extract_features(obs, actor.features_extractor)  # type: ignore[attr-defined]
     critic_input = th.cat([obs_features, data.actions], dim=1)  # type: ignore[attr-defined]
+    return _critic_update(critic_input, target_q_values, q_nets, critic_step)
+
+
+def _critic_update(
+    critic_input: th.Tensor, target_q_values: th.Tensor, q_nets: list[list[Layer]], critic_step: FusedAdamStep
+) -> th.Tensor:
+    """Critic loss ``0.5 * sum of MSEs``, its gradients (by hand, as autograd orders them) and the Adam step.
+
+    :param critic_input: ``[features, actions]`` of the batch
+    :param target_q_values: the TD targets
+    :param q_nets: the critics' layers
+    :param critic_step: the critic's Adam step
+    :return: the critic loss
+    """
     mse_norm = 2.0 / target_q_values.numel()
     critic_loss: th.Tensor | None = None
     for q_net in q_nets:
@@ -333,6 +328,7 @@ def _critic_only_step(
         current_q = acts[-1]
         mse = F.mse_loss(current_q, target_q_values)
         critic_loss = mse if critic_loss is None else critic_loss + mse
+        # mse_loss backward: norm * (input - target) * grad_output, grad_output = 0.5
         mlp_backward(
             (current_q - target_q_values).mul_(mse_norm).mul_(0.5),
             acts,
