@@ -27,6 +27,7 @@ _LAZY: dict[str, str] = {
     "TQCWithModel": "sb3_uduc.learners.tqc",
     "CrossQWithModel": "sb3_uduc.learners.crossq",
     "ModelBasedMixin": "sb3_uduc.model_based",
+    "ModelOptions": "sb3_uduc.hyperparams.model_options",
     "FastSAC": "sb3_uduc.fast_sac",
     "robust_auc": "sb3_uduc.evaluation.robust_auc",
     "tune_malloc": "sb3_uduc.allocator",

@@ -167,6 +167,7 @@ def test_sac_with_model_converts_numeric_strings_and_still_loads(tmp_path):
 
     model = SACWithModel(
         "Pendulum-v1",
+        zoo_variant=None,
         learning_rate="1e-3",
         batch_size="32",
         ensemble_size=2,

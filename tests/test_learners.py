@@ -58,7 +58,7 @@ def test_signature_lists_the_base_arguments_and_the_model_options_with_their_def
         assert params[key].default == default, key
     assert set(COMMON_MODEL_DEFAULTS) <= set(cls.model_defaults)
     assert params["zoo_variant"].default == "auto" and params["kwargs"].kind is inspect.Parameter.VAR_KEYWORD
-    assert set(cls.valid_kwargs()) == {*base, *cls.model_defaults, "zoo_variant", "zoo_conf"}
+    assert set(cls.valid_kwargs()) == {*base, *cls.model_defaults, "model_options", "zoo_variant", "zoo_conf"}
     assert cls.base_kwarg_names() == list(base)
 
 
@@ -79,7 +79,7 @@ def test_sac_with_model_keeps_its_options_and_defaults():
     from sb3_uduc.sac_with_model import MODEL_DEFAULTS, SACWithModel, _sac_kwarg_names
 
     assert SACWithModel.valid_kwargs() == sorted(
-        {*_sac_kwarg_names(), *MODEL_DEFAULTS, "zoo_variant", "zoo_conf"}
+        {*_sac_kwarg_names(), *MODEL_DEFAULTS, "model_options", "zoo_variant", "zoo_conf"}
     )
     assert MODEL_DEFAULTS == {
         **COMMON_MODEL_DEFAULTS,
@@ -110,7 +110,8 @@ def test_zoo_defaults_apply_only_when_nothing_but_neutral_arguments_is_passed():
     auto = TD3WithModel("Pendulum-v1", seed=1)
     assert auto.zoo_entry == "Pendulum-v1" and auto.ensemble_size == 3 and auto.n_timesteps == 2000
     # passing a value equal to the default still counts as passing it: no zoo defaults
-    manual = TD3WithModel("Pendulum-v1", learning_starts=100)
+    with pytest.warns(UserWarning, match=r"TD3WithModel.from_zoo\('Pendulum-v1', ...\) to merge"):
+        manual = TD3WithModel("Pendulum-v1", learning_starts=100)
     assert manual.zoo_entry is None and manual.ensemble_size == 5
 
     class Sub(TD3WithModel):  # a subclass that forwards its arguments keeps the rule
@@ -209,7 +210,9 @@ def test_td3_with_model_explores_with_its_noise_and_is_seeded():
     obs = th.as_tensor(a.replay_buffer.observations[:64, 0])
     noisy = a._rollout_actions(obs)
     assert not th.equal(noisy, a.policy._predict(obs)) and noisy.abs().max() <= 1.0
-    quiet = TD3WithModel("Pendulum-v1", exploration_noise=None, policy_kwargs={"net_arch": [8]})
+    quiet = TD3WithModel(
+        "Pendulum-v1", zoo_variant=None, exploration_noise=None, policy_kwargs={"net_arch": [8]}
+    )
     assert quiet.action_noise is None and th.equal(quiet._rollout_actions(obs), quiet.policy._predict(obs))
     with pytest.raises(ValueError, match="exploration_noise"):
         TD3WithModel("Pendulum-v1", exploration_noise=-1.0)

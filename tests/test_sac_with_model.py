@@ -280,7 +280,8 @@ def test_learn_without_timesteps_uses_n_timesteps_and_zoo_defaults():
     assert auto.ensemble_size == 3 and auto.n_timesteps == 2000 and auto.rollouts_per_step == 20
     assert auto.policy_kwargs["net_arch"] == [64, 64]
     # any real option switches the zoo defaults off
-    manual = SACWithModel("Pendulum-v1", learning_starts=10)
+    with pytest.warns(UserWarning, match=r"does not use the zoo entry 'Pendulum-v1'.*from_zoo"):
+        manual = SACWithModel("Pendulum-v1", learning_starts=10)
     assert manual.ensemble_size == 5 and manual.n_timesteps is None
 
 
@@ -313,7 +314,7 @@ def test_unknown_and_invalid_options_fail_clearly():
         _tiny(model_loss="mse")
     with pytest.raises(ValueError, match="real_ratio"):
         _tiny(real_ratio=2.0)
-    with pytest.raises(ValueError, match="no entry for model_loss='fdiv'"):
+    with pytest.raises(ValueError, match="an entry for model_loss='fdiv'"):
         _tiny(model_loss="fdiv", reg_coef={"uduc": 0.1})
     with pytest.raises(ValueError, match="needs an environment"):
         SACWithModel("MlpPolicy")

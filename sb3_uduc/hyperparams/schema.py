@@ -7,6 +7,7 @@ from collections.abc import Mapping
 from typing import Any
 
 from sb3_uduc.hyperparams.conversion import Reject
+from sb3_uduc.hyperparams.model_options import LEARNER_OPTION_SPECS, MODEL_OPTION_SPECS, check_model_options
 from sb3_uduc.hyperparams.option_checks import (
     SAC_POLICIES,
     check_action_noise,
@@ -14,16 +15,10 @@ from sb3_uduc.hyperparams.option_checks import (
     check_device,
     check_ent_coef,
     check_learning_rate,
-    check_model_hidden,
-    check_model_loss,
-    check_n_threads,
     check_path,
     check_policy,
     check_policy_kwargs,
-    check_reg_coef,
-    check_rollout_schedule,
     check_target_entropy,
-    check_termination_fn,
     check_train_freq,
 )
 from sb3_uduc.hyperparams.problems import HyperparameterError, Problem
@@ -41,13 +36,12 @@ __all__ = ["HYPERPARAMETERS", "validate_hyperparams"]
 _POSITIVE_INT = int_spec(1)
 
 #: The known hyperparameters: the constructor arguments of SB3's SAC and TD3 and sb3-contrib's TQC and CrossQ,
-#: the model options (:data:`sb3_uduc.model_based.COMMON_MODEL_DEFAULTS` and the learner-specific ones),
-#: FastSAC's extras, and the zoo keys ``policy`` and ``n_timesteps``. Other keys are left to the callers'
+#: the model options and the learner-specific ones (:mod:`sb3_uduc.hyperparams.model_options`), and the zoo keys ``policy`` and ``n_timesteps``. Other keys are left to the callers'
 #: unknown-key checks.
 HYPERPARAMETERS: dict[str, HyperparameterSpec] = {
     # --- zoo meta keys
     "policy": option_spec(f"a policy name ({', '.join(SAC_POLICIES)}) or a policy class", check_policy),
-    "n_timesteps": int_spec(1, none=True, none_means="the zoo entry's / learn()'s default"),
+    "n_timesteps": MODEL_OPTION_SPECS["n_timesteps"],
     # --- SB3 SAC
     "learning_rate": option_spec(
         "a number > 0 or a schedule callable (progress_remaining -> rate)", check_learning_rate
@@ -87,52 +81,12 @@ HYPERPARAMETERS: dict[str, HyperparameterSpec] = {
     "target_policy_noise": float_spec(0.0),
     "target_noise_clip": float_spec(0.0),
     "top_quantiles_to_drop_per_net": int_spec(0),
-    # --- FastSAC / SACWithModel extras
-    "ent_coef_lr": float_spec(0.0, lo_open=True, none=True, none_means="use learning_rate"),
-    "fast_update": bool_spec(),
-    "actor_update_interval": _POSITIVE_INT,
-    "reset_interval": int_spec(1, none=True, none_means="never"),
-    "n_threads": option_spec(
-        "'auto' or an integer >= 1", check_n_threads, none=True, none_means="leave torch's"
+    # --- the learner-specific options, the model options (defined once, in model_options.py) and their set
+    **LEARNER_OPTION_SPECS,
+    **{k: v for k, v in MODEL_OPTION_SPECS.items() if k != "n_timesteps"},
+    "model_options": option_spec(
+        "a ModelOptions or a mapping of model options", check_model_options, none=True, none_means="none"
     ),
-    "exploration_noise": float_spec(0.0, none=True, none_means="no exploration noise"),
-    # --- SACWithModel model options
-    "model_loss": option_spec("a model loss name (valid choices: nll, l2, fdiv, uduc)", check_model_loss),
-    "ensemble_size": _POSITIVE_INT,
-    "model_hidden": option_spec(
-        "a list of positive integers (hidden layer widths, e.g. [200, 200])", check_model_hidden
-    ),
-    "model_lr": float_spec(0.0, lo_open=True),
-    "model_batch_size": _POSITIVE_INT,
-    "model_train_freq": _POSITIVE_INT,
-    "model_max_epochs": int_spec(1, none=True, none_means="holdout early stopping only"),
-    "model_max_steps": int_spec(1, none=True, none_means="no cap"),
-    "rollouts_per_step": _POSITIVE_INT,
-    "rollout_schedule": option_spec(
-        "4 numbers [epoch_a, epoch_b, len_a, len_b] with epoch_a <= epoch_b and lengths >= 1",
-        check_rollout_schedule,
-    ),
-    "epoch_length": _POSITIVE_INT,
-    "real_ratio": float_spec(0.0, 1.0),
-    "retain_epochs": float_spec(0.0, lo_open=True),
-    "synthetic_buffer_size": int_spec(1, none=True, none_means="the retain_epochs rule"),
-    "reg_coef": option_spec(
-        "a number >= 0 or a mapping {loss: number >= 0} (losses nll, l2, fdiv, uduc)",
-        check_reg_coef,
-        none=True,
-        none_means="Table 5",
-    ),
-    "uduc_tau": float_spec(0.0, lo_open=True),
-    "target_rho": float_spec(0.0, 1.0, none=True, none_means="the trainer's default"),
-    "self_regularization": bool_spec(),
-    "rollout_use_target": bool_spec(),
-    "rollout_deterministic": bool_spec(),
-    "rollout_bound_margin": float_spec(0.0, none=True, none_means="cut only non-finite predictions"),
-    "termination_fn": option_spec(
-        "'auto' or a callable fn(next_obs) -> bool[N]", check_termination_fn, none=True
-    ),
-    "model_kwargs": mapping_spec(),
-    "trainer_kwargs": mapping_spec(),
 }
 
 

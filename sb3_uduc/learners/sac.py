@@ -11,7 +11,7 @@ SB3's :class:`~stable_baselines3.SAC` with the model-based wrapper :class:`~sb3_
 from __future__ import annotations
 
 import os
-from collections.abc import Callable, Mapping, Sequence
+from collections.abc import Mapping
 from typing import Any, ClassVar
 
 import torch as th
@@ -24,7 +24,7 @@ from stable_baselines3.sac.policies import SACPolicy
 from sb3_uduc.fast_sac.support import check_actor_update_interval, use_fast_update
 from sb3_uduc.fast_sac.update import fast_sac_train
 from sb3_uduc.model_based import ModelBasedMixin, compose_docstring, records_passed_arguments
-from sb3_uduc.model_based.options import ZOO_OPTIONS, learner_model_defaults
+from sb3_uduc.model_based.options import ZOO_OPTIONS, ModelOptions, learner_model_defaults
 from sb3_uduc.resets import check_reset_interval, maybe_reset_sac
 
 __all__ = ["MODEL_DEFAULTS", "SACWithModel"]
@@ -102,36 +102,11 @@ class SACWithModel(ModelBasedMixin, SAC):
         verbose: int = 0,
         seed: int | None = None,
         device: th.device | str = "auto",
-        model_loss: str = "uduc",
-        ensemble_size: int = 5,
-        model_hidden: Sequence[int] = (200, 200, 200, 200),
-        model_lr: float = 3e-4,
-        model_batch_size: int = 256,
-        model_train_freq: int = 250,
-        model_max_epochs: int | None = None,
-        model_max_steps: int | None = None,
-        rollouts_per_step: int = 400,
-        rollout_schedule: Sequence[float] = (20, 150, 1, 1),
-        epoch_length: int = 1000,
-        real_ratio: float = 0.05,
-        retain_epochs: float = 1,
-        synthetic_buffer_size: int | None = None,
-        reg_coef: float | Mapping[str, float] | None = None,
-        uduc_tau: float = 1.0,
-        target_rho: float | None = None,
-        self_regularization: bool = True,
-        rollout_use_target: bool = True,
-        rollout_deterministic: bool = False,
-        rollout_bound_margin: float | None = 1.0,
-        termination_fn: str | Callable[[Any], Any] | None = "auto",
-        model_kwargs: Mapping[str, Any] | None = None,
-        trainer_kwargs: Mapping[str, Any] | None = None,
+        model_options: ModelOptions | Mapping[str, Any] | None = None,
         ent_coef_lr: float | None = None,
         fast_update: bool = True,
         actor_update_interval: int = 1,
         reset_interval: int | None = None,
-        n_threads: int | str | None = "auto",
-        n_timesteps: int | None = None,
         zoo_variant: str | None = "auto",
         zoo_conf: str | os.PathLike[str] | None = None,
         _init_setup_model: bool = True,

@@ -7,8 +7,9 @@
   updates, ModelEnv rollouts, ``model/*`` logging;
 * :mod:`~sb3_uduc.model_based.persistence` -- save/load of the ensemble and its resume state, the synthetic
   buffer beside the replay buffer, the load errors;
-* :mod:`~sb3_uduc.model_based.options` -- the model options, their defaults and their one description, the
-  handling of explicit constructor arguments.
+* :mod:`~sb3_uduc.model_based.options` -- the learners' signatures and docstrings made from the one definition
+  of the model options (:class:`~sb3_uduc.hyperparams.model_options.ModelOptions`), the handling of explicit
+  constructor arguments.
 
 The learners built on it are in :mod:`sb3_uduc.learners` (``SACWithModel``, ``TD3WithModel``, ``TQCWithModel``,
 ``CrossQWithModel``).
@@ -19,6 +20,7 @@ from sb3_uduc.model_based.options import (
     COMMON_MODEL_DEFAULTS,
     LEARNER_OPTION_DEFAULTS,
     MODEL_OPTION_DOCS,
+    ModelOptions,
     UnknownOptionError,
     compose_docstring,
     records_passed_arguments,
@@ -30,6 +32,7 @@ __all__ = [
     "LEARNER_OPTION_DEFAULTS",
     "MODEL_OPTION_DOCS",
     "ModelBasedMixin",
+    "ModelOptions",
     "UnknownOptionError",
     "check_saved_zip",
     "compose_docstring",

@@ -28,9 +28,11 @@ A learner class declares its explicit constructor (the base algorithm's argument
 
 from __future__ import annotations
 
+import os
 import time
+import warnings
 from collections.abc import Mapping
-from typing import TYPE_CHECKING, Any, ClassVar, TypeVar
+from typing import TYPE_CHECKING, Any, ClassVar, Self, TypeVar
 
 import torch as th
 from gymnasium import spaces
@@ -44,8 +46,10 @@ from sb3_uduc.cpu import resolve_threads, slow_run_warning, torch_threads
 from sb3_uduc.guards import RealTransitionCheck
 from sb3_uduc.model_based.environment import env_id_of, is_env_like, make_env
 from sb3_uduc.model_based.options import (
+    COMMON_MODEL_DEFAULTS,
     NEUTRAL_KWARGS,
     ZOO_OPTIONS,
+    ModelOptions,
     UnknownOptionError,
     declared_signature,
     passed_arguments,
@@ -138,7 +142,11 @@ class ModelBasedMixin(ModelRollouts, ModelPersistence, RealTransitionCheck, _Bas
         defaults = {k: v for k, v in named.items() if k not in ("policy", "env", "_init_setup_model")}
         for key in ZOO_OPTIONS:
             defaults.pop(key, None)
-        params: dict[str, Any] = {**defaults, **zoo, **kwargs}
+        # precedence: defaults < zoo entry < model_options < flat keywords
+        options = kwargs.pop("model_options", None)
+        defaults.pop("model_options", None)
+        given = options.to_dict() if isinstance(options, ModelOptions) else dict(options or {})
+        params: dict[str, Any] = {**COMMON_MODEL_DEFAULTS, **defaults, **zoo, **given, **kwargs}
         if isinstance(params.get("policy_kwargs"), Mapping):
             # SB3 writes into policy_kwargs (``use_sde`` for SAC): never into the caller's dict, which may be
             # reused for another learner whose policy does not take that key
@@ -178,7 +186,8 @@ class ModelBasedMixin(ModelRollouts, ModelPersistence, RealTransitionCheck, _Bas
 
         :return: names in signature order (without ``policy``, ``env``, ``_init_setup_model``)
         """
-        skip = {"self", "policy", "env", "_init_setup_model", "kwargs", *cls.model_defaults, *ZOO_OPTIONS}
+        skip = {"self", "policy", "env", "_init_setup_model", "kwargs", "model_options", *cls.model_defaults}
+        skip.update(ZOO_OPTIONS)
         return [p for p in declared_signature(cls).parameters if p not in skip]
 
     @classmethod
@@ -218,47 +227,56 @@ class ModelBasedMixin(ModelRollouts, ModelPersistence, RealTransitionCheck, _Bas
                 raise ValueError(f"zoo_variant={variant!r} needs an env with an ID (env.spec.id)")
             return {}
         if variant == "auto":
-            if set(kwargs) - NEUTRAL_KWARGS:
-                return {}
             try:
-                return load_zoo_config(env_id, conf=conf, variant=None, algo=cls.zoo_name)
+                entry = load_zoo_config(env_id, conf=conf, variant=None, algo=cls.zoo_name)
             except (ZooEntryNotFoundError, FileNotFoundError):
                 return {}
+            passed = sorted(set(kwargs) - NEUTRAL_KWARGS)
+            if passed:
+                warnings.warn(
+                    f"{cls.__name__}({env_id!r}, {', '.join(passed)}=...) does not use the zoo entry {env_id!r}: "
+                    f"arguments other than {', '.join(sorted(NEUTRAL_KWARGS))} switch it off. Use "
+                    f"{cls.__name__}.from_zoo({env_id!r}, ...) to merge them into it, or zoo_variant=None for "
+                    "the library defaults (and no warning)",
+                    UserWarning,
+                    stacklevel=5,
+                )
+                return {}
+            return entry
         return load_zoo_config(env_id, conf=conf, variant=variant, algo=cls.zoo_name)
 
-    def _check_model_options(self) -> None:
-        from sb3_uduc.dynamics.losses import LOSS_NAMES
+    @classmethod
+    def from_zoo(
+        cls,
+        env: str,
+        variant: str | None = None,
+        conf: str | os.PathLike[str] | None = None,
+        **overrides: Any,
+    ) -> Self:
+        """A learner configured from a zoo entry, with ``overrides`` merged into it (always).
 
-        if self.model_loss not in LOSS_NAMES:
-            raise ValueError(
-                f"unknown model_loss {self.model_loss!r}; valid choices: {', '.join(LOSS_NAMES)}"
-            )
-        for name in (
-            "ensemble_size",
-            "model_batch_size",
-            "model_train_freq",
-            "rollouts_per_step",
-            "epoch_length",
-        ):
-            value = getattr(self, name)
-            if int(value) != value or value < 1:
-                raise ValueError(f"{name} must be a positive integer, got {value!r}")
-        if not 0.0 <= float(self.real_ratio) <= 1.0:
-            raise ValueError(f"real_ratio must be in [0, 1], got {self.real_ratio!r}")
-        if float(self.retain_epochs) <= 0:
-            raise ValueError(f"retain_epochs must be > 0, got {self.retain_epochs!r}")
+        ``SACWithModel.from_zoo("UDUC/WalkerStand-v0", variant="cpu", model_loss="nll")`` is the CPU entry with
+        plain NLL; the one-argument ``SACWithModel("UDUC/WalkerStand-v0")`` is ``from_zoo`` of the paper entry.
+
+        :param env: the env ID (its entry in the learner's zoo YAML)
+        :param variant: ``None`` or ``"paper"`` (the un-suffixed entry, Table 4) or a variant (``"cpu"``)
+        :param conf: zoo YAML file to read instead of the learner's bundled one
+        :param overrides: constructor arguments that replace the entry's (``policy`` too)
+        :return: the learner
+        :raises KeyError: when the file has no such entry (the message lists the entries it has)
+        """
+        policy = overrides.pop("policy", "MlpPolicy")
+        return cls(policy, env, zoo_variant=variant or "paper", zoo_conf=conf, **overrides)  # type: ignore[call-arg]
+
+    @property
+    def model_options(self) -> ModelOptions:
+        """The learner's model options (each attribute of the same name), as one checked object."""
+        return ModelOptions(**{k: getattr(self, k) for k in COMMON_MODEL_DEFAULTS})
+
+    def _check_model_options(self) -> None:
+        self.model_options  # noqa: B018 -- builds (checks) every option and the reg_coef / model_loss pair
         rollout_length(0, list(self.rollout_schedule))  # validates the schedule
-        if isinstance(self.reg_coef, Mapping) and self.model_loss not in self.reg_coef:
-            raise ValueError(
-                f"reg_coef mapping has no entry for model_loss={self.model_loss!r}; it has: {', '.join(self.reg_coef)}"
-            )
-        if self.rollout_bound_margin is not None and not float(self.rollout_bound_margin) >= 0:
-            raise ValueError(f"rollout_bound_margin must be None or >= 0, got {self.rollout_bound_margin!r}")
         resolve_threads(self.n_threads, "cpu")  # validates
-        if not (self.termination_fn in ("auto", None) or callable(self.termination_fn)):
-            raise ValueError(
-                f"termination_fn must be 'auto', None or a callable, got {self.termination_fn!r}"
-            )
 
     # ------------------------------------------------------------------ setup
     # SB3's pattern for an algorithm's construction (every SB3 algorithm overrides it; `load()` calls it too)

@@ -1,23 +1,34 @@
-"""The model options of every ``XWithModel`` learner: defaults, their one description, and argument handling.
+"""The model options in every ``XWithModel`` learner's constructor: signature, docstring, argument handling.
 
-* :data:`COMMON_MODEL_DEFAULTS`: the options every model-based learner takes (dynamics ensemble, trainer,
-  rollouts, mixed sampling, threads); each learner adds its own few (:data:`LEARNER_OPTION_DEFAULTS`);
-* :data:`MODEL_OPTION_DOCS`: the ``:param:`` text of each option -- the ONE place they are described; the
-  learners' docstrings are composed from it (:func:`compose_docstring`), so ``help(TD3WithModel)`` lists them;
-* :func:`records_passed_arguments`: the constructors have explicit keyword arguments (IDEs, ``help()`` and
-  ``inspect.signature`` show them); this decorator records which ones the caller actually passed, because
-  the zoo-config defaults apply only when nothing but :data:`NEUTRAL_KWARGS` was passed;
-* :class:`UnknownOptionError`: the constructors also take ``**kwargs`` so that a misspelt option gets one
-  error with a suggestion (``'model_los' (did you mean 'model_loss'?)``) instead of Python's bare ``TypeError``.
+Each option is defined once, in :class:`~sb3_uduc.hyperparams.model_options.ModelOptions` (name, type, default,
+check, description); this module reads that definition:
+
+* :func:`records_passed_arguments`: the constructors declare SB3's arguments, ``model_options`` and their own
+  few options, and take the flat model options through ``**kwargs``; the decorator gives ``__init__`` the full
+  signature (:func:`with_flat_model_options`: ``help()``, ``inspect.signature`` and interactive completion show
+  every option with its default) and records which arguments the caller actually passed, because the zoo-config
+  defaults apply only when nothing but :data:`NEUTRAL_KWARGS` was passed;
+* :func:`compose_docstring`: the ``:param:`` lines of every argument (:data:`MODEL_OPTION_DOCS`);
+* :data:`COMMON_MODEL_DEFAULTS`, :data:`LEARNER_OPTION_DEFAULTS`: the defaults, derived from the definition;
+* :class:`UnknownOptionError`: a misspelt option gets one error with a suggestion (``'model_los' (did you mean
+  'model_loss'?)``) instead of Python's bare ``TypeError``.
 """
 
 from __future__ import annotations
 
+import dataclasses
 import functools
 import inspect
 import re
 from collections.abc import Callable, Mapping, Sequence
 from typing import Any, TypeVar
+
+from sb3_uduc.hyperparams.model_options import (
+    LEARNER_OPTIONS,
+    ModelOptions,
+    model_option_defaults,
+    model_option_docs,
+)
 
 __all__ = [
     "COMMON_MODEL_DEFAULTS",
@@ -25,6 +36,7 @@ __all__ = [
     "MODEL_OPTION_DOCS",
     "NEUTRAL_KWARGS",
     "ZOO_OPTIONS",
+    "ModelOptions",
     "UnknownOptionError",
     "compose_docstring",
     "declared_signature",
@@ -37,47 +49,13 @@ class UnknownOptionError(TypeError, ValueError):
     """An unknown keyword argument (the message lists the valid ones); both a ``TypeError`` and a ``ValueError``."""
 
 
-#: Model-side keyword arguments every model-based learner takes, and their defaults (Table 4 of the paper where
-#: it gives a value). The learner-specific ones (``ent_coef_lr``, ``fast_update``, ``exploration_noise``) are in
-#: :data:`LEARNER_OPTION_DEFAULTS`.
-COMMON_MODEL_DEFAULTS: dict[str, Any] = {
-    "model_loss": "uduc",
-    "ensemble_size": 5,
-    "model_hidden": (200, 200, 200, 200),
-    "model_lr": 3e-4,
-    "model_batch_size": 256,
-    "model_train_freq": 250,
-    "model_max_epochs": None,
-    "model_max_steps": None,
-    "rollouts_per_step": 400,
-    "rollout_schedule": (20, 150, 1, 1),
-    "epoch_length": 1000,
-    "real_ratio": 0.05,
-    "retain_epochs": 1,
-    "synthetic_buffer_size": None,
-    "reg_coef": None,
-    "uduc_tau": 1.0,
-    "target_rho": None,
-    "self_regularization": True,
-    "rollout_use_target": True,
-    "rollout_deterministic": False,
-    "rollout_bound_margin": 1.0,
-    "termination_fn": "auto",
-    "model_kwargs": None,
-    "trainer_kwargs": None,
-    "n_threads": "auto",
-    "n_timesteps": None,
-}
+#: Model-side keyword arguments every model-based learner takes, and their defaults: the fields of
+#: :class:`~sb3_uduc.hyperparams.model_options.ModelOptions` (derived, kept for existing imports).
+COMMON_MODEL_DEFAULTS: dict[str, Any] = model_option_defaults()
 
-#: Options only some learners take: the entropy temperature's learning rate (SAC, TQC, CrossQ), the fast SAC
-#: update and the actor's update interval (SAC) and TD3's exploration noise.
-LEARNER_OPTION_DEFAULTS: dict[str, Any] = {
-    "ent_coef_lr": None,
-    "fast_update": True,
-    "exploration_noise": 0.1,
-    "actor_update_interval": 1,
-    "reset_interval": None,
-}
+#: Options only some learners take (:data:`~sb3_uduc.hyperparams.model_options.LEARNER_OPTIONS`) and their
+#: defaults.
+LEARNER_OPTION_DEFAULTS: dict[str, Any] = {k: o.default for k, o in LEARNER_OPTIONS.items()}
 
 #: Keyword arguments that do not change the algorithm: passing only these still applies zoo defaults.
 NEUTRAL_KWARGS = frozenset({"verbose", "seed", "device", "tensorboard_log", "stats_window_size"})
@@ -85,71 +63,21 @@ NEUTRAL_KWARGS = frozenset({"verbose", "seed", "device", "tensorboard_log", "sta
 #: Options that select the zoo-config defaults (not stored as hyperparameters).
 ZOO_OPTIONS = ("zoo_variant", "zoo_conf")
 
-#: The description of every model option (``:param:`` text, reST); :func:`compose_docstring` puts them into
-#: each learner's docstring.
+#: The description of every model option (``:param:`` text, reST): the definitions' own, and those of the
+#: constructor's wrapper arguments; :func:`compose_docstring` puts them into each learner's docstring.
 MODEL_OPTION_DOCS: dict[str, str] = {
-    "model_loss": 'ensemble loss: ``"nll"`` (plain MBPO), ``"l2"``, ``"fdiv"`` or ``"uduc"``',
-    "ensemble_size": "number of members ``B`` (Table 4: 5, humanoid 7)",
-    "model_hidden": "hidden layer widths of each member (Table 4: 4 x 200)",
-    "model_lr": "Adam learning rate of the ensemble (3e-4)",
-    "model_batch_size": "rows per member per model gradient step (256)",
-    "model_train_freq": "env steps between model updates ``F_model`` (250)",
-    "model_max_epochs": "cap on epochs per model fit (``None``: holdout early stopping only)",
-    "model_max_steps": "cap on gradient steps per model fit (``None``: no cap); the CPU-sized configs use it to "
-    "bound the time per model update (the model is warm-started, so training accumulates)",
-    "rollouts_per_step": "model rollouts started per env step; each update starts "
-    "``rollouts_per_step * model_train_freq`` rollouts (Table 4: 400 -> 100k)",
-    "rollout_schedule": "``[epoch_a, epoch_b, len_a, len_b]`` rollout length, linear in the epoch (Table 4: "
-    "``[20, 150, 1, 1]``, humanoid ``[20, 300, 1, 25]``)",
-    "epoch_length": "env steps per epoch of the rollout schedule and of ``retain_epochs`` (1000, the episode "
-    "length)",
-    "real_ratio": "fraction of each batch of the learner's update drawn from the real buffer (MBPO: 0.05)",
-    "retain_epochs": "epochs of synthetic data kept (Table 4: 1, humanoid 5); the model buffer holds "
-    "``retain_epochs * epoch_length * rollouts_per_step * rollout_length`` transitions",
-    "synthetic_buffer_size": "fixed capacity of the model buffer, overriding the ``retain_epochs`` rule",
-    "reg_coef": "regularization coefficient of the loss, or a mapping ``{loss: coef}`` (the zoo configs hold "
-    "Table 5 this way); ``None``: Table 5 for the task (fallback: the walker_walk row)",
-    "uduc_tau": "UDUC temperature ``tau``",
-    "target_rho": "Polyak rate ``rho`` of the ensemble's target networks (``None``: the trainer's default)",
-    "self_regularization": "include each member's own target sample in its UDUC contrast set",
-    "rollout_use_target": "roll out with the target parameters ``theta_bar`` (Algorithm 1, line 10)",
-    "rollout_deterministic": "roll out with the predicted mean instead of sampling",
-    "rollout_bound_margin": "cut model predictions (next observation or reward) outside the range of the real "
-    "data seen so far, widened by this fraction of its width on each side (1.0: the range extended by its own "
-    "width up and down; see :class:`~sb3_uduc.model_env.PredictionBounds`). The rows cut are logged as "
-    "``model/rollout_out_of_range``. It is a guard against absurd predictions (a reward of 1e38 would make the "
-    "critic loss inf), not a regularizer. ``None``: only non-finite rows are cut",
-    "termination_fn": '``"auto"`` (the task\'s, from :func:`sb3_uduc.envs.termination_fn`; walker and humanoid '
-    "never terminate), ``None`` (never) or ``fn(next_obs) -> bool[N]``",
-    "model_kwargs": "extra keyword arguments of :class:`~sb3_uduc.dynamics.ProbabilisticEnsemble`",
-    "trainer_kwargs": "extra keyword arguments of :class:`~sb3_uduc.dynamics.trainer.EnsembleTrainer` (e.g. "
-    "``patience``, ``holdout_ratio``, ``num_elites``, ``target_update``, ``max_grad_norm``); its loss options "
-    "(``nll_reduction``, ``fdiv_squash``, ...) go into the loss object with the ones above, and a loss object as "
-    "``loss`` (:class:`~sb3_uduc.dynamics.losses.UDUC`, ...) replaces them",
-    "ent_coef_lr": "learning rate of the entropy temperature (Table 4: 3e-3 walker); ``None``: SB3's behaviour "
-    "(``learning_rate``)",
-    "fast_update": "run SAC's gradient steps with :func:`sb3_uduc.fast_sac.fast_sac_train` (the same update as "
-    "SB3's ``SAC.train()``, with hand-written gradients; several times fewer ops per step), falling back to "
-    "SB3's own ``train()`` with a warning where it does not apply (e.g. ``use_sde``); ``False``: always SB3's",
-    "actor_update_interval": "update the actor and the entropy temperature on every k-th SAC gradient step "
-    'only (counted over the run; the critics every step): Table 4\'s "actor update frequency" (4 for walker) '
-    "in the semantics of pytorch_sac. Needs the fast update (``fast_update=True`` and a supported policy)",
-    "reset_interval": "env steps between resets of the SAC networks (fresh actor, critics and targets, Adam "
-    "states and temperature; buffers and model kept): the primacy-bias remedy of SR-SAC; ``None``: never",
-    "exploration_noise": "standard deviation of the Gaussian exploration noise in the scaled action space "
-    "``[-1, 1]`` (TD3 paper: 0.1), added to the actor's actions in the env (as SB3's ``NormalActionNoise``, "
-    "used when ``action_noise`` is ``None``) and in the model rollouts; ``None`` or 0: none (SB3's TD3 "
-    "default explores only through ``action_noise``)",
-    "n_threads": 'torch intra-op threads during ``learn()``, restored afterwards: ``"auto"`` (default: 1 on a CPU '
-    "device, unchanged on a GPU), an int, or ``None`` (leave torch's setting); see :mod:`sb3_uduc.cpu`",
-    "n_timesteps": "default ``total_timesteps`` of ``learn()`` (set from the zoo config)",
+    **model_option_docs(),
+    "model_options": "all model options at once: a :class:`~sb3_uduc.hyperparams.model_options.ModelOptions` "
+    "(complete: it replaces the defaults and the zoo entry's model options) or a dict of some of them (as the "
+    "flat keywords); flat keywords override it",
     "zoo_variant": '``"auto"`` (default: when nothing but ``verbose``/``seed``/``device``/``tensorboard_log``/'
     "``stats_window_size`` is passed and the env ID has an entry in the learner's bundled zoo config, that "
-    'entry supplies the defaults), ``None`` (never use zoo defaults), or an entry variant (``"paper"``, '
-    '``"cpu"``) whose values become the defaults (explicit arguments still override)',
+    "entry supplies the defaults; with other arguments it is not used, and a warning says so), ``None`` "
+    '(never use zoo defaults), or an entry variant (``"paper"``, ``"cpu"``) whose values become the defaults '
+    "(explicit arguments still override; the same as :meth:`from_zoo`)",
     "zoo_conf": "zoo YAML file to read instead of the learner's bundled one",
-    "kwargs": "nothing else: an unknown name raises :class:`~sb3_uduc.model_based.UnknownOptionError` naming "
-    "the closest valid option",
+    "kwargs": "the model options as flat keywords (above); anything else raises "
+    ":class:`~sb3_uduc.model_based.UnknownOptionError` naming the closest valid option",
 }
 
 _WRAP = 104
@@ -172,6 +100,39 @@ def learner_model_defaults(*extras: str) -> dict[str, Any]:
 
 F = TypeVar("F", bound=Callable[..., None])
 
+#: The model options that the signatures list after the learner-specific ones (their place before the change
+#: that made ``model_options`` the one definition; the docstrings keep this order).
+_LAST_OPTIONS = ("n_threads", "n_timesteps")
+
+
+def with_flat_model_options(signature: inspect.Signature) -> inspect.Signature:
+    """A learner's signature with the flat model options shown where it declares ``model_options``.
+
+    The constructors declare ``model_options`` and take the flat keys through ``**kwargs`` (each option is
+    defined once, in :class:`~sb3_uduc.hyperparams.model_options.ModelOptions`); ``help()``,
+    ``inspect.signature`` and interactive completion read this signature, with every option's default and type.
+
+    :param signature: the ``__init__``'s own signature
+    :return: the signature with the options as keyword-only parameters (unchanged without ``model_options``)
+    """
+    params = list(signature.parameters.values())
+    names = [p.name for p in params]
+    if "model_options" not in names:
+        return signature
+    flat = [
+        inspect.Parameter(f.name, inspect.Parameter.KEYWORD_ONLY, default=f.default, annotation=f.type)
+        for f in dataclasses.fields(ModelOptions)
+    ]
+    first = [p for p in flat if p.name not in _LAST_OPTIONS]
+    last = [p for p in flat if p.name in _LAST_OPTIONS]
+    at = names.index("model_options") + 1
+    cut = next(
+        (i for i, n in enumerate(names) if n in ("zoo_variant", "zoo_conf", "_init_setup_model")), len(params)
+    )
+    if params[-1].kind is inspect.Parameter.VAR_KEYWORD:
+        cut = min(cut, len(params) - 1)
+    return signature.replace(parameters=[*params[:at], *first, *params[at:cut], *last, *params[cut:]])
+
 
 def records_passed_arguments(init: F) -> F:
     """Decorate an ``__init__`` so that it can tell which arguments its caller passed.
@@ -183,7 +144,7 @@ def records_passed_arguments(init: F) -> F:
     :param init: the ``__init__`` to wrap (``inspect.signature`` and ``help()`` still show its signature)
     :return: the wrapped ``__init__``
     """
-    signature = inspect.signature(init)
+    signature = with_flat_model_options(inspect.signature(init))
     var_keyword = next(
         (p.name for p in signature.parameters.values() if p.kind is inspect.Parameter.VAR_KEYWORD), None
     )
@@ -204,6 +165,7 @@ def records_passed_arguments(init: F) -> F:
             if outer:
                 self.__dict__.pop("_passed_arguments", None)
 
+    wrapper.__signature__ = signature  # type: ignore[attr-defined]
     wrapper._records_passed_arguments = True  # type: ignore[attr-defined]
     return wrapper  # type: ignore[return-value]
 
@@ -271,7 +233,7 @@ def compose_docstring(cls: type, base: type, base_names: Sequence[str], model_na
     own = set(re.findall(r":param (\w+):", doc))
     base_docs = base_param_docs(base)
     lines = [doc, ""]
-    for name in [*base_names, *model_names, "kwargs"]:
+    for name in dict.fromkeys([*base_names, "model_options", *model_names, "kwargs"]):
         if name in own:
             continue
         text = MODEL_OPTION_DOCS.get(name) or base_docs.get(name) or f"see :class:`{base.__qualname__}`"
