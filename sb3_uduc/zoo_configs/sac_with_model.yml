@@ -22,7 +22,7 @@
 #   option); critic update frequency 1 is SB3's behaviour.
 #   episode length -> epoch_length (the rollout schedule's epoch), model update frequency -> model_train_freq
 #   `reg_coef` maps each `model_loss` to its Table 5 coefficient (nll has none), so `model_loss` alone picks
-#   the variant: SACWithModel("UDUC/WalkerStand-v0", model_loss="nll") or `--model-loss nll`.
+#   the variant: SACWithModel.from_zoo("UDUC/WalkerStand-v0", model_loss="nll") or `--model-loss nll`.
 # Not in the paper, from MBPO: real_ratio 0.05, learning_starts 5000 (MBPO's initial random exploration).
 
 UDUC/WalkerStand-v0: &walker_paper
