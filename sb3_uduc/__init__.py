@@ -11,6 +11,7 @@ from __future__ import annotations
 import importlib
 from typing import Any
 
+from sb3_uduc.registry import model_based_class_names
 from sb3_uduc.version import __version__
 
 # Public name -> module that defines it (resolved lazily, see ``__getattr__``).
@@ -22,13 +23,10 @@ _LAZY: dict[str, str] = {
     "EnsembleTrainer": "sb3_uduc.dynamics",
     "ModelEnv": "sb3_uduc.model_env",
     "ModelRolloutCallback": "sb3_uduc.callbacks",
-    "SACWithModel": "sb3_uduc.learners.sac",
-    "TD3WithModel": "sb3_uduc.learners.td3",
-    "TQCWithModel": "sb3_uduc.learners.tqc",
-    "CrossQWithModel": "sb3_uduc.learners.crossq",
+    **model_based_class_names(),  # SACWithModel, TD3WithModel, TQCWithModel, CrossQWithModel (sb3_uduc.registry)
     "ModelBasedMixin": "sb3_uduc.model_based",
     "FastSAC": "sb3_uduc.fast_sac",
-    "robust_auc": "sb3_uduc.evaluation.robust_auc",
+    "robust_auc": "sb3_uduc.metrics",
     "tune_malloc": "sb3_uduc.allocator",
 }
 

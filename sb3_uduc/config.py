@@ -19,12 +19,12 @@ from __future__ import annotations
 
 import copy
 import difflib
-from collections.abc import Mapping
 from pathlib import Path
 from typing import Any
 
 import yaml
 
+from sb3_uduc.hyperparams.policy_kwargs import ZooConfigError, parse_policy_kwargs
 from sb3_uduc.hyperparams.problems import HyperparameterError
 from sb3_uduc.hyperparams.schema import validate_hyperparams
 
@@ -65,10 +65,6 @@ PAPER_VARIANT = "paper"
 ZOO_META_KEYS: tuple[str, ...] = ("n_timesteps", "policy")
 
 
-class ZooConfigError(ValueError):
-    """A config file that cannot be read, or an entry with an unknown key or a malformed value."""
-
-
 class ZooEntryNotFoundError(KeyError):
     """No entry for an env ID / variant (the message lists the available entries)."""
 
@@ -83,7 +79,7 @@ def default_conf(algo: str = DEFAULT_ALGO) -> Path:
     :return: ``sb3_uduc/zoo_configs/<algo>.yml``
     :raises ValueError: for another name (the message lists the valid ones)
     """
-    from sb3_uduc.learners import learner_of_zoo_name
+    from sb3_uduc.registry import learner_of_zoo_name
 
     learner_of_zoo_name(algo)  # validates
     return ZOO_CONFIG_DIR / f"{algo}.yml"
@@ -96,7 +92,7 @@ def valid_config_keys(algo: str = DEFAULT_ALGO) -> list[str]:
     :return: sorted key names
     :raises ImportError: for ``tqc_with_model`` / ``crossq_with_model`` without sb3-contrib
     """
-    from sb3_uduc.learners import learner_of_zoo_name
+    from sb3_uduc.registry import learner_of_zoo_name
 
     cls = learner_of_zoo_name(algo).model_based_class()
     return sorted({*ZOO_META_KEYS, *cls.valid_kwargs()})
@@ -200,36 +196,6 @@ def raw_zoo_entry(
             msg = f"no zoo config entry {key!r} in {where}{hint}; valid entries: {', '.join(data)}"
         raise ZooEntryNotFoundError(msg)
     return copy.deepcopy(data[key])
-
-
-def parse_policy_kwargs(value: str | Mapping[str, Any] | None) -> dict[str, Any]:
-    """``policy_kwargs`` as rl_zoo3 writes it (a Python expression string) or as a mapping -> a dict.
-
-    The string is evaluated with no builtins and only ``dict``, ``list``, ``tuple``, ``nn``/``th``/``torch``
-    in scope (e.g. ``"dict(net_arch=[256, 256], activation_fn=nn.ReLU)"``).
-
-    :param value: the raw value
-    :return: policy keyword arguments
-    :raises ZooConfigError: when the string does not evaluate to a mapping
-    """
-    if value is None:
-        return {}
-    if isinstance(value, Mapping):
-        return dict(value)
-    if not isinstance(value, str):
-        raise ZooConfigError(
-            f"policy_kwargs must be a mapping or a string like 'dict(net_arch=[256, 256])', got {value!r}"
-        )
-    import torch
-
-    scope = {"dict": dict, "list": list, "tuple": tuple, "nn": torch.nn, "th": torch, "torch": torch}
-    try:
-        out = eval(value, {"__builtins__": {}}, scope)
-    except Exception as exc:
-        raise ZooConfigError(f"cannot evaluate policy_kwargs {value!r}: {exc}") from exc
-    if not isinstance(out, Mapping):
-        raise ZooConfigError(f"policy_kwargs {value!r} must evaluate to a dict, got {type(out).__name__}")
-    return dict(out)
 
 
 def describe_unknown(unknown: list[str], valid: list[str] | tuple[str, ...]) -> str:

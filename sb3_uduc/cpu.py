@@ -164,7 +164,9 @@ def _hours(seconds: float) -> str:
     return f"{seconds / 3600:.1f} h" if seconds >= 3600 else f"{seconds / 60:.0f} min"
 
 
-def slow_run_warning(algo: Any, total_timesteps: int, cpu_entry: str | None = None) -> str | None:
+def slow_run_warning(
+    algo: Any, total_timesteps: int, cpu_entry: str | None = None, *, fast: bool | None = None
+) -> str | None:
     """Warn once when the run's gradient updates alone are estimated to exceed :data:`SLOW_RUN_WARNING_S`.
 
     Only on a CPU device; the estimate is :func:`estimate_update_seconds` times the gradient steps the run
@@ -173,6 +175,8 @@ def slow_run_warning(algo: Any, total_timesteps: int, cpu_entry: str | None = No
     :param algo: an SB3 off-policy algorithm (after ``_setup_model``)
     :param total_timesteps: env steps of this ``learn()`` call
     :param cpu_entry: the one-line call that gives a CPU-sized run (named in the warning), or ``None``
+    :param fast: whether its updates are :func:`~sb3_uduc.fast_sac.fast_sac_train` (the caller knows:
+        :func:`sb3_uduc.fast_sac.support.fast_update_applies`); ``None``: its ``fast_update`` flag
     :return: the warning text when one was issued, else ``None``
     """
     if th.device(algo.device).type != "cpu" or getattr(algo, "_slow_run_warned", False):
@@ -181,9 +185,8 @@ def slow_run_warning(algo: Any, total_timesteps: int, cpu_entry: str | None = No
     gradient_steps = int(algo.gradient_steps) if int(algo.gradient_steps) > 0 else int(train_freq)
     steps_left = max(0, int(total_timesteps) - max(0, int(algo.learning_starts) - int(algo.num_timesteps)))
     n_updates = steps_left / max(1, int(train_freq)) * gradient_steps
-    from sb3_uduc.fast_sac.support import supports_fast_update
-
-    fast = bool(getattr(algo, "fast_update", False)) and supports_fast_update(algo)[0]
+    if fast is None:
+        fast = bool(getattr(algo, "fast_update", False))
     per_update = estimate_update_seconds(algo.policy, int(algo.batch_size), fast=fast)
     estimate = n_updates * per_update
     if estimate <= SLOW_RUN_WARNING_S:

@@ -23,6 +23,7 @@ import numpy as np
 import torch as th
 from stable_baselines3.common.callbacks import BaseCallback, CallbackList, ConvertCallback
 from stable_baselines3.common.type_aliases import MaybeCallback
+from stable_baselines3.common.vec_env import VecEnv
 
 __all__ = [
     "CheckedCallbackList",
@@ -31,7 +32,24 @@ __all__ = [
     "RealTransitionCheck",
     "check_ensemble_finite",
     "check_real_transition",
+    "env_id_of",
 ]
+
+
+def env_id_of(env: Any) -> str | None:
+    """The gymnasium ID behind a string, an Env or a VecEnv (``None`` when it has no spec).
+
+    :param env: env ID, env or VecEnv
+    :return: the ID or ``None``
+    """
+    if isinstance(env, str):
+        return env
+    try:
+        spec = env.get_attr("spec", [0])[0] if isinstance(env, VecEnv) else getattr(env, "spec", None)
+    except Exception:  # pragma: no cover - exotic VecEnvs
+        return None
+    return getattr(spec, "id", None)
+
 
 #: The variables of SB3's ``collect_rollouts`` that its callbacks see in ``self.locals`` and the check reads:
 #: the step's next observations, rewards, actions as the buffer stores them (scaled), and infos.
@@ -126,8 +144,6 @@ def check_step_transition(algorithm: Any, rollout_locals: Mapping[str, Any]) -> 
     try:
         check_real_transition(step, new_obs, reward, action, infos)
     except NonFiniteTransitionError:  # only now look the env's ID up, for the message
-        from sb3_uduc.model_based.environment import env_id_of
-
         env_id = getattr(algorithm, "env_id", None) or env_id_of(getattr(algorithm, "env", None))
         check_real_transition(step, new_obs, reward, action, infos, env_id)
         raise

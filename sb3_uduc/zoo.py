@@ -38,6 +38,7 @@ from typing import Any
 import yaml
 
 from sb3_uduc.allocator import tune_malloc_from_env
+from sb3_uduc.registry import ZOO_NAMES
 
 __all__ = [
     "ALGO_NAME",
@@ -54,12 +55,7 @@ __all__ = [
 ALGO_NAME = "sac_with_model"
 
 #: The model-based learners' names in rl_zoo3's algorithm table (each has its bundled zoo config).
-MODEL_BASED_ALGOS: tuple[str, ...] = (
-    "sac_with_model",
-    "td3_with_model",
-    "tqc_with_model",
-    "crossq_with_model",
-)
+MODEL_BASED_ALGOS: tuple[str, ...] = ZOO_NAMES
 
 #: Keys of an rl_zoo3 entry that rl_zoo3 reads itself instead of passing them to the algorithm's constructor
 #: (``ExperimentManager._preprocess_hyperparams`` and ``_preprocess_normalization`` of rl_zoo3 2.x).
@@ -196,11 +192,11 @@ def build_rl_zoo3_argv(argv: Sequence[str]) -> tuple[list[str], str | None]:
     :raises LauncherError: for ``--variant`` without ``--env`` or a missing/invalid zoo entry
     :raises SystemExit: for ``--help`` (code 0) or an invalid value of a launcher option (code 2)
     """
-    import sb3_uduc  # noqa: F401  (registers the UDUC/... IDs)
     from sb3_uduc.config import DEFAULT_ALGO, config_key, default_conf, raw_zoo_entry
-    from sb3_uduc.envs import ensure_registered, is_uduc_id
+    from sb3_uduc.envs import ensure_registered, is_uduc_id, register_envs
     from sb3_uduc.learners import LEARNERS
 
+    register_envs()  # the UDUC/... IDs (idempotent: importing the package registered them already)
     opts, rest = _parser().parse_known_args(list(argv))
     env_id: str | None = opts.env
     conf: str | None = opts.conf_file

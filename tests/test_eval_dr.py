@@ -10,10 +10,7 @@ import numpy as np
 import pytest
 
 from sb3_uduc.envs import RandomizedEnv, get_task
-from sb3_uduc.evaluation.algorithm_hyperparams import resolve_hyperparams
-from sb3_uduc.evaluation.algorithms import ALGORITHMS, RANDOMIZED_ALGORITHMS
-from sb3_uduc.evaluation.cli import main
-from sb3_uduc.evaluation.dr import (
+from sb3_uduc.envs.randomized.dr_ranges import (
     DR_RANGE_NAMES,
     NAMED_DR_RANGES,
     DRRangeError,
@@ -21,6 +18,9 @@ from sb3_uduc.evaluation.dr import (
     parse_dr_items,
     resolve_dr_ranges,
 )
+from sb3_uduc.evaluation.algorithm_hyperparams import resolve_hyperparams
+from sb3_uduc.evaluation.algorithms import ALGORITHMS, RANDOMIZED_ALGORITHMS
+from sb3_uduc.evaluation.cli import main
 from sb3_uduc.evaluation.episodes import make_eval_env, make_train_env
 from sb3_uduc.evaluation.plan import make_plan, sweep_fingerprint
 from sb3_uduc.evaluation.presets import PRESET_ESTIMATES, PRESETS

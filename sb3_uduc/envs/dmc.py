@@ -38,11 +38,11 @@ import warnings
 from collections.abc import Mapping
 from typing import Any
 
-from sb3_uduc import envs as _envs
+from sb3_uduc.envs import render_backend as _render_backend
 
 # Before dm_control is imported: on a headless machine pick EGL/OSMesa instead of dm_control's GLFW default
 # (which warns about the missing DISPLAY); see sb3_uduc.envs.select_render_backend.
-_envs.select_render_backend()
+_render_backend.select_render_backend()
 
 import gymnasium  # noqa: E402
 import numpy as np  # noqa: E402
@@ -356,7 +356,7 @@ class DMControlEnv(gymnasium.Env[np.ndarray, np.ndarray]):
             return self.dm_env.physics.render(**self._gym_env.render_kwargs)
         except Exception as exc:  # no usable OpenGL backend
             backend = os.environ.get("MUJOCO_GL")
-            note = _envs.RENDER_BACKEND_NOTE or (
+            note = _render_backend.RENDER_BACKEND_NOTE or (
                 f"MUJOCO_GL={backend!r}" if backend is not None else "MUJOCO_GL unset"
             )
             raise RenderError(

@@ -30,7 +30,7 @@ from typing import Any
 
 import numpy as np
 
-from sb3_uduc.evaluation.robust_auc import robust_auc
+from sb3_uduc.metrics import robust_auc
 
 __all__ = [
     "aggregate",

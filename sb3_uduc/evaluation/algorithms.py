@@ -11,7 +11,7 @@ matching ``model_loss``. Two model-free references are built as :class:`sb3_uduc
 * ``sac-utd`` ("SAC (matched UTD)"): the entry's ``gradient_steps``, i.e. the model-based learners' update
   rate, to tell the gain of the model apart from the gain of the extra updates.
 
-Domain randomization (DR, :mod:`sb3_uduc.evaluation.dr`): ``sac-dr`` ("SAC+DR"), ``nll-dr`` ("MBPO+DR") and
+Domain randomization (DR, :mod:`sb3_uduc.envs.randomized.dr_ranges`): ``sac-dr`` ("SAC+DR"), ``nll-dr`` ("MBPO+DR") and
 ``uduc-dr`` ("MBPO+UDUC+DR") are ``sac``, ``nll`` and ``uduc`` -- same class, fixed keyword arguments and zoo
 entry -- trained on the randomized task ``make_env(<training env>, randomize=<the sweep's dr_ranges>)``
 (:attr:`AlgorithmSpec.randomized`); for the model-based ones the ensemble then sees data from many physics.

@@ -81,7 +81,9 @@ def init_worker(watch_parent: bool = False) -> None:
 
     torch.set_num_threads(1)
     tune_malloc_from_env()
-    import sb3_uduc  # noqa: F401  (registers the UDUC/... IDs)
+    from sb3_uduc.envs import register_envs
+
+    register_envs()  # the UDUC/... IDs (idempotent: importing the package registered them already)
 
     _WORKER_READY = True
 

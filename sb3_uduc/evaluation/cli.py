@@ -214,8 +214,13 @@ def _list(console: Any) -> None:
     from rich.table import Table
 
     from sb3_uduc.envs import TASKS
+    from sb3_uduc.envs.randomized.dr_ranges import (
+        DR_RANGE_NAMES,
+        NAMED_DR_RANGES,
+        describe_dr_ranges,
+        resolve_dr_ranges,
+    )
     from sb3_uduc.evaluation.algorithms import ALGORITHMS
-    from sb3_uduc.evaluation.dr import DR_RANGE_NAMES, NAMED_DR_RANGES, describe_dr_ranges, resolve_dr_ranges
     from sb3_uduc.evaluation.presets import PRESETS
 
     t = Table(title="tasks (--task) and perturbed parameters (--params; Table 1)")
@@ -340,7 +345,7 @@ def _config_from_args(args: argparse.Namespace, console: Any) -> tuple[SweepConf
     env_id = _env_of_model(args, console)
     dr_ranges = None
     if args.dr_ranges is not None:
-        from sb3_uduc.evaluation.dr import parse_dr_items
+        from sb3_uduc.envs.randomized.dr_ranges import parse_dr_items
 
         dr_ranges = parse_dr_items(args.dr_ranges, where="--dr-ranges")
     hyperparams = None
@@ -398,7 +403,7 @@ def _print_plan(args: argparse.Namespace, cfg: SweepConfig, plan: SweepPlan, out
     if plan.train:
         console.print(hyperparams_rich_table(effective_hyperparams(plan), plan.labels, list(cfg.hyperparams)))
     if plan.dr_ranges is not None:
-        from sb3_uduc.evaluation.dr import describe_dr_ranges
+        from sb3_uduc.envs.randomized.dr_ranges import describe_dr_ranges
 
         console.print(
             f"domain randomization ({' '.join(cfg.randomized_algos)}): trained on {plan.nominal_env_id} with "

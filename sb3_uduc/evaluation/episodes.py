@@ -81,7 +81,7 @@ def make_train_env(env_id: str, randomize: Mapping[str, Any] | None = None) -> A
 
     :param env_id: the (nominal) training environment ID
     :param randomize: ``None`` (train on ``env_id``) or the cell's DR ranges, full parameter name ->
-        ``[lo, hi, distribution]`` (:func:`sb3_uduc.evaluation.dr.resolve_dr_ranges`): a
+        ``[lo, hi, distribution]`` (:func:`sb3_uduc.envs.randomized.dr_ranges.resolve_dr_ranges`): a
         :class:`~sb3_uduc.envs.randomized.RandomizedEnv` that draws new physics at every reset
     :return: the env wrapped in a ``Monitor`` (close it when done)
     """

@@ -18,12 +18,12 @@ from pathlib import Path
 from typing import Any
 
 from sb3_uduc.envs import TaskSpec, format_env_id, parse_env_id
+from sb3_uduc.envs.randomized.dr_ranges import resolve_dr_ranges
 from sb3_uduc.evaluation.algorithm_hyperparams import resolve_hyperparams
 from sb3_uduc.evaluation.algorithms import get_algorithm
 from sb3_uduc.evaluation.cell_store import cell_key
-from sb3_uduc.evaluation.dr import resolve_dr_ranges
 from sb3_uduc.evaluation.episodes import eval_seed, nominal_seed, train_curve_seed
-from sb3_uduc.evaluation.report_context import task_grid
+from sb3_uduc.evaluation.report_context import USER_MODEL, task_grid
 from sb3_uduc.evaluation.sweep_config import SweepConfig, training_task
 
 __all__ = [
@@ -34,9 +34,6 @@ __all__ = [
     "make_plan",
     "sweep_fingerprint",
 ]
-
-#: name of the pseudo-algorithm of a user-supplied model (``--model``)
-USER_MODEL = "model"
 
 
 @dataclass

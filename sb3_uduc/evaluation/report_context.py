@@ -23,6 +23,7 @@ __all__ = [
     "BASELINE",
     "EXTRA_PAIRS",
     "NOMINAL_THRESHOLDS",
+    "USER_MODEL",
     "ReportContext",
     "context_from_plan",
     "context_from_rows",
@@ -34,6 +35,9 @@ __all__ = [
     "task_grid",
 ]
 
+
+#: name of the pseudo-algorithm of a user-supplied model (``--model``; :mod:`sb3_uduc.evaluation.plan` re-exports it)
+USER_MODEL = "model"
 
 #: Default ``nominal_threshold`` per training task (base name): a cell whose nominal median return is below
 #: it "did not learn the nominal task". 600 of 1000 on walker_stand = the walker stands. Other tasks: none.
@@ -263,7 +267,6 @@ def context_from_rows(
     :raises ValueError: without rows, or with rows of more than one task
     """
     from sb3_uduc.evaluation.algorithms import ALGORITHMS
-    from sb3_uduc.evaluation.plan import USER_MODEL
 
     if not rows:
         raise ValueError("no cell rows: nothing to report")

@@ -53,8 +53,8 @@ def _footnotes(report: Report) -> list[str]:
             "not learn the nominal task, and their robustness numbers measure nothing."
         )
     if c.dr_ranges:
+        from sb3_uduc.envs.randomized.dr_ranges import describe_dr_ranges
         from sb3_uduc.evaluation.algorithms import ALGORITHMS
-        from sb3_uduc.evaluation.dr import describe_dr_ranges
 
         dr = [c.labels.get(a, a) for a in c.algos if a in ALGORITHMS and ALGORITHMS[a].randomized]
         notes.append(

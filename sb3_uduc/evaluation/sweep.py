@@ -21,7 +21,7 @@ uninterrupted one (every cell has its own seeds; tables are sorted and formatted
 folder of other settings, or one another driver is using, is refused (:mod:`sb3_uduc.evaluation.results_folder`).
 
 Domain randomization: the ``*-dr`` algorithms (``sac-dr``, ``nll-dr``, ``uduc-dr``) train on the task
-randomized over the sweep's ``dr_ranges`` (default ``"narrow"``, see :mod:`sb3_uduc.evaluation.dr`); the
+randomized over the sweep's ``dr_ranges`` (default ``"narrow"``, see :mod:`sb3_uduc.envs.randomized.dr_ranges`); the
 resolved ranges are part of the fingerprint and recorded in their training rows and payloads.
 
 Presets (:data:`sb3_uduc.evaluation.presets.PRESETS`) are the named configurations of ``--config``:

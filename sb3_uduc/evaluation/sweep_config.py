@@ -15,9 +15,14 @@ from pathlib import Path
 from typing import Any
 
 from sb3_uduc.envs import TaskSpec, get_task, is_uduc_id, parse_env_id
+from sb3_uduc.envs.randomized.dr_ranges import (
+    DEFAULT_DR_RANGE,
+    DR_RANGE_NAMES,
+    DRRangeError,
+    resolve_dr_ranges,
+)
 from sb3_uduc.evaluation.algorithm_hyperparams import check_overrides
 from sb3_uduc.evaluation.algorithms import ALGORITHMS, validate_algorithms
-from sb3_uduc.evaluation.dr import DEFAULT_DR_RANGE, DR_RANGE_NAMES, DRRangeError, resolve_dr_ranges
 from sb3_uduc.evaluation.presets import hyperparams_of, load_preset
 from sb3_uduc.evaluation.report_context import resolve_alt_quantile, resolve_threshold
 
@@ -64,7 +69,7 @@ class SweepConfig:
     :param dr_ranges: training ranges of the domain-randomization algorithms (``sac-dr``, ``nll-dr``,
         ``uduc-dr``): ``"narrow"`` (default: a third of each test range around the nominal value), ``"wide"``
         (Table 1's whole test range) or a mapping parameter -> ``(lo, hi)`` / ``(lo, hi, "log")``; see
-        :mod:`sb3_uduc.evaluation.dr` for the numbers. Only used (and only part of the fingerprint) when the
+        :mod:`sb3_uduc.envs.randomized.dr_ranges` for the numbers. Only used (and only part of the fingerprint) when the
         sweep has such an algorithm
     """
 

@@ -3,6 +3,7 @@
 from __future__ import annotations
 
 import warnings
+from typing import Any
 
 import torch as th
 from gymnasium import spaces
@@ -16,7 +17,7 @@ from torch import nn
 from sb3_uduc.fast_sac.networks import relu_mlp_layers
 from sb3_uduc.policies import LayerNormActor, LayerNormCritic
 
-__all__ = ["check_actor_update_interval", "supports_fast_update", "use_fast_update"]
+__all__ = ["check_actor_update_interval", "fast_update_applies", "supports_fast_update", "use_fast_update"]
 
 
 def supports_fast_update(algo: SAC) -> tuple[bool, str]:
@@ -70,6 +71,16 @@ def supports_fast_update(algo: SAC) -> tuple[bool, str]:
     if any(p.dtype != th.float32 for p in policy.parameters()):
         return False, "only float32 parameters are supported"
     return True, ""
+
+
+def fast_update_applies(algo: Any) -> bool:
+    """Whether ``algo``'s gradient steps are the fast update: its ``fast_update`` flag is on and
+    :func:`supports_fast_update` agrees (no warning; :func:`use_fast_update` is the one that warns).
+
+    :param algo: any SB3 algorithm (``False`` without a ``fast_update`` attribute)
+    :return: whether the fast update runs
+    """
+    return bool(getattr(algo, "fast_update", False)) and supports_fast_update(algo)[0]
 
 
 def use_fast_update(algo: SAC) -> bool:

@@ -264,7 +264,7 @@ def check_policy_kwargs(value: Any, convert: bool) -> Any:
     if isinstance(value, Mapping):
         return value
     if isinstance(value, str) and convert:
-        from sb3_uduc.config import parse_policy_kwargs
+        from sb3_uduc.hyperparams.policy_kwargs import parse_policy_kwargs
 
         try:
             return parse_policy_kwargs(value)

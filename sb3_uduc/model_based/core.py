@@ -41,6 +41,7 @@ from stable_baselines3.common.utils import update_learning_rate
 from sb3_uduc.buffers import MixedSampling, ModelReplayBuffer, as_mixed
 from sb3_uduc.callbacks import ModelRolloutCallback, rollout_length
 from sb3_uduc.cpu import resolve_threads, slow_run_warning, torch_threads
+from sb3_uduc.fast_sac.support import fast_update_applies
 from sb3_uduc.guards import RealTransitionCheck
 from sb3_uduc.model_based.environment import env_id_of, is_env_like, make_env
 from sb3_uduc.model_based.options import (
@@ -411,7 +412,9 @@ class ModelBasedMixin(ModelRollouts, ModelPersistence, RealTransitionCheck, _Bas
         if progress_bar is None:
             progress_bar = self.zoo_entry is not None and _progress_bar_available()
         with torch_threads(resolve_threads(self.n_threads, self.device)):
-            slow_run_warning(self, int(total_timesteps), self._cpu_entry_call())
+            slow_run_warning(
+                self, int(total_timesteps), self._cpu_entry_call(), fast=fast_update_applies(self)
+            )
             return super().learn(  # type: ignore[call-arg]
                 total_timesteps=int(total_timesteps),
                 callback=CallbackList(callbacks),

@@ -8,22 +8,9 @@ from typing import Any
 import gymnasium as gym
 from stable_baselines3.common.vec_env import VecEnv
 
+from sb3_uduc.guards import env_id_of
+
 __all__ = ["env_id_of", "is_env_like", "make_env"]
-
-
-def env_id_of(env: Any) -> str | None:
-    """The gymnasium ID behind a string, an Env or a VecEnv (``None`` when it has no spec).
-
-    :param env: env ID, env or VecEnv
-    :return: the ID or ``None``
-    """
-    if isinstance(env, str):
-        return env
-    try:
-        spec = env.get_attr("spec", [0])[0] if isinstance(env, VecEnv) else getattr(env, "spec", None)
-    except Exception:  # pragma: no cover - exotic VecEnvs
-        return None
-    return getattr(spec, "id", None)
 
 
 def is_env_like(value: Any, policy_aliases: Mapping[str, Any]) -> bool:

@@ -28,6 +28,7 @@ from stable_baselines3.common.type_aliases import GymEnv
 
 from sb3_uduc.buffers import MixedSampling, ModelReplayBuffer
 from sb3_uduc.model_based.environment import env_id_of, make_env
+from sb3_uduc.registry import LEARNERS
 
 if TYPE_CHECKING:
     from stable_baselines3.common.off_policy_algorithm import OffPolicyAlgorithm
@@ -42,10 +43,7 @@ SelfPersistence = TypeVar("SelfPersistence", bound="ModelPersistence")
 
 #: Module of each known learner's policies -> (base algorithm, model-based class) for the load errors.
 _POLICY_MODULES: dict[str, tuple[str, str]] = {
-    "stable_baselines3.sac.policies": ("SAC", "SACWithModel"),
-    "stable_baselines3.td3.policies": ("TD3", "TD3WithModel"),
-    "sb3_contrib.tqc.policies": ("TQC", "TQCWithModel"),
-    "sb3_contrib.crossq.policies": ("CrossQ", "CrossQWithModel"),
+    lrn.policy_module: (lrn.label, lrn.model_based.partition(":")[2]) for lrn in LEARNERS.values()
 }
 
 

@@ -31,7 +31,7 @@ from typing import Any
 import numpy as np
 
 from sb3_uduc.model_check.check import LossSetting, host_record, parse_setting, read_rows
-from sb3_uduc.model_check.report import summarize
+from sb3_uduc.model_check.summary import summarize
 
 __all__ = ["RLResult", "ScreenResult", "confirm", "rl_cells", "screen"]
 

@@ -18,7 +18,7 @@ wall time and its breakdown) and, every ``--save-freq`` env steps, a checkpoint 
 replay buffer and, for a model-based learner, its synthetic buffer; each replaced atomically by the next).
 
 Domain randomization (``--randomize narrow|wide|PARAM=LO:HI[:log] ...``, see
-:mod:`sb3_uduc.evaluation.dr`): the model trains on ``make_env(--env, randomize=...)``, new physics at every
+:mod:`sb3_uduc.envs.randomized.dr_ranges`): the model trains on ``make_env(--env, randomize=...)``, new physics at every
 episode; the resolved ranges are written to ``config.yml`` (so ``--resume`` rebuilds the same randomized env)
 and ``results.json``, the run folder is ``<env>-dr_<seed>``, and the final evaluation stays on the nominal,
 unrandomized ``--env``.

@@ -8,6 +8,8 @@ from typing import Any
 
 import yaml
 
+from sb3_uduc.registry import ALGO_NAMES
+
 __all__ = [
     "ALGOS",
     "CLI_OWNED",
@@ -19,16 +21,7 @@ __all__ = [
 
 #: ``--algo`` choices: each learner's model-based version and its model-free algorithm with the same entry's
 #: settings (see :mod:`sb3_uduc.train`).
-ALGOS: tuple[str, ...] = (
-    "sac_with_model",
-    "sac",
-    "td3_with_model",
-    "td3",
-    "tqc_with_model",
-    "tqc",
-    "crossq_with_model",
-    "crossq",
-)
+ALGOS: tuple[str, ...] = ALGO_NAMES
 
 
 #: Constructor arguments the CLI sets from its own options (``--hyperparams`` must not set them).

@@ -124,7 +124,7 @@ def _print_start(
     """The first line of a run: learner, env, steps, variant, seed, folder, DR ranges, resume step."""
     from rich.markup import escape
 
-    from sb3_uduc.evaluation.dr import describe_dr_ranges
+    from sb3_uduc.envs.randomized.dr_ranges import describe_dr_ranges
 
     console.print(
         f"[bold]{args.algo}[/bold] on [cyan]{escape(args.env)}[/cyan] for {n_timesteps} steps "

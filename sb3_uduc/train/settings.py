@@ -87,7 +87,7 @@ def randomize_ranges(env_id: str, items: Sequence[str] | None) -> dict[str, list
     if not items:
         return None
     from sb3_uduc.envs import EnvSpecError, parse_env_id
-    from sb3_uduc.evaluation.dr import parse_dr_items, resolve_dr_ranges
+    from sb3_uduc.envs.randomized.dr_ranges import parse_dr_items, resolve_dr_ranges
 
     try:
         task, fixed = parse_env_id(env_id)

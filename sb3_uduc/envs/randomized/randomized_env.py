@@ -12,6 +12,7 @@ import numpy as np
 from sb3_uduc.envs.randomized.model_patching import CartpoleSwapper, DMCSwapper
 from sb3_uduc.envs.randomized.patch_cache import PATCH_CACHE, ModelPatchCache
 from sb3_uduc.envs.randomized.ranges import RandomRange, parse_randomize
+from sb3_uduc.envs.registration import make_base_env
 from sb3_uduc.envs.specs.env_ids import parse_env_id
 from sb3_uduc.envs.specs.errors import EnvSpecError
 from sb3_uduc.envs.specs.task_spec import TaskSpec
@@ -93,9 +94,7 @@ class RandomizedEnv(
             fixed = {**fixed, **spec.validate_params(fixed_kw)}
             if raise_start_height is not None:
                 kwargs["raise_start_height"] = raise_start_height
-            from sb3_uduc.envs import make_env
-
-            base_env = make_env(env, **kwargs)
+            base_env = make_base_env(env, **kwargs)
         elif isinstance(env, gymnasium.Env):
             if kwargs:
                 raise EnvSpecError(

@@ -3,19 +3,19 @@
 
 from __future__ import annotations
 
-import math
 import re
 from collections.abc import Mapping
-
-import numpy as np
 
 from sb3_uduc.envs.specs.errors import EnvSpecError, close_matches, did_you_mean
 from sb3_uduc.envs.specs.task_spec import (
     DEFAULT_RANGE_CONVENTION,
     NAMESPACE,
     RANGE_CONVENTIONS,
+    SIGNIFICANT_DIGITS,
     VERSION,
     TaskSpec,
+    canonical_value,
+    format_value,
 )
 from sb3_uduc.envs.specs.tasks import TASK_ALIASES, TASKS, get_task, valid_tasks_text
 
@@ -29,36 +29,6 @@ __all__ = [
     "parse_env_id",
 ]
 
-#: Significant digits kept in the value of an ID (``format_value``).
-SIGNIFICANT_DIGITS = 5
-
-
-def format_value(value: float) -> str:
-    """Canonical text of a parameter value inside an ID: 5 significant digits, positional, trimmed.
-
-    ``0.4 -> '0.4'``, ``5.0 -> '5'``, ``10.0 -> '10'``, ``np.linspace(0.1, 0.7, 20)[1] -> '0.13158'``.
-    The format is idempotent: ``format_value(float(format_value(v))) == format_value(v)``.
-
-    :param value: the value
-    :return: its canonical text
-    """
-    fvalue = float(value)
-    if not math.isfinite(fvalue):
-        raise EnvSpecError(f"Parameter values must be finite, got {fvalue!r}")
-    rounded = float(f"{fvalue:.{SIGNIFICANT_DIGITS}g}")
-    if rounded == 0.0:
-        return "0"
-    return np.format_float_positional(rounded, trim="-")
-
-
-def canonical_value(value: float) -> float:
-    """The value an ID actually carries: ``float(format_value(value))``.
-
-    :param value: the value
-    :return: the value rounded to the ID's canonical precision
-    """
-    return float(format_value(value))
-
 
 def format_env_id(task: str | TaskSpec, params: Mapping[str, float] | None = None) -> str:
     """Canonical env ID of a task with perturbed parameters (same function used for registration).
@@ -70,10 +40,7 @@ def format_env_id(task: str | TaskSpec, params: Mapping[str, float] | None = Non
     :param params: full or short parameter name -> value (validated: bad names/values raise)
     :return: e.g. ``"UDUC/WalkerWalk-thigh0.3-friction1.2-v0"``
     """
-    spec = get_task(task)
-    full = spec.validate_params(params or {})
-    parts = "".join(f"-{spec.params[name].short}{format_value(v)}" for name, v in full.items())
-    return f"{NAMESPACE}/{spec.name}{parts}-{VERSION}"
+    return get_task(task).format_id(params)
 
 
 _NUMBER = r"-?(?:\d+(?:\.\d*)?|\.\d+)(?:[eE][-+]?\d+)?"

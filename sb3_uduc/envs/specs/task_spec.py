@@ -23,9 +23,12 @@ __all__ = [
     "GRID_SIZE",
     "NAMESPACE",
     "RANGE_CONVENTIONS",
+    "SIGNIFICANT_DIGITS",
     "VERSION",
     "ParamSpec",
     "TaskSpec",
+    "canonical_value",
+    "format_value",
 ]
 
 #: Namespace and version of the suite's gymnasium IDs (``UDUC/<Task>...-v0``).
@@ -39,6 +42,37 @@ GRID_SIZE = 20
 #: ``"paper"`` = Table 1 as printed, ``"rwrl"`` = the RWRL suite's default perturbation ranges.
 RANGE_CONVENTIONS = ("paper", "rwrl")
 DEFAULT_RANGE_CONVENTION = "paper"
+
+
+#: Significant digits kept in the value of an ID (``format_value``).
+SIGNIFICANT_DIGITS = 5
+
+
+def format_value(value: float) -> str:
+    """Canonical text of a parameter value inside an ID: 5 significant digits, positional, trimmed.
+
+    ``0.4 -> '0.4'``, ``5.0 -> '5'``, ``10.0 -> '10'``, ``np.linspace(0.1, 0.7, 20)[1] -> '0.13158'``.
+    The format is idempotent: ``format_value(float(format_value(v))) == format_value(v)``.
+
+    :param value: the value
+    :return: its canonical text
+    """
+    fvalue = float(value)
+    if not math.isfinite(fvalue):
+        raise EnvSpecError(f"Parameter values must be finite, got {fvalue!r}")
+    rounded = float(f"{fvalue:.{SIGNIFICANT_DIGITS}g}")
+    if rounded == 0.0:
+        return "0"
+    return np.format_float_positional(rounded, trim="-")
+
+
+def canonical_value(value: float) -> float:
+    """The value an ID actually carries: ``float(format_value(value))``.
+
+    :param value: the value
+    :return: the value rounded to the ID's canonical precision
+    """
+    return float(format_value(value))
 
 
 @dataclass(frozen=True)
@@ -204,6 +238,19 @@ class TaskSpec:
             out[p.name] = p.validate(value, self.name)
         return {name: out[name] for name in self.params if name in out}
 
+    def format_id(self, params: Mapping[str, float] | None = None) -> str:
+        """Canonical env ID of this task with perturbed parameters (:func:`~sb3_uduc.envs.specs.env_ids.format_env_id`).
+
+        Parameters are written in the task's canonical order with :func:`format_value`; every given parameter
+        is written, even at its nominal value.
+
+        :param params: full or short parameter name -> value (validated: bad names/values raise)
+        :return: e.g. ``"UDUC/WalkerWalk-thigh0.3-friction1.2-v0"``
+        """
+        full = self.validate_params(params or {})
+        parts = "".join(f"-{self.params[name].short}{format_value(v)}" for name, v in full.items())
+        return f"{NAMESPACE}/{self.name}{parts}-{VERSION}"
+
     def merge_id_params(
         self, params: Mapping[str, object], id_params: Mapping[str, float] | None
     ) -> dict[str, float]:
@@ -222,12 +269,6 @@ class TaskSpec:
         :return: full name -> float value of every given or ID-fixed parameter, in canonical order
         :raises EnvSpecError: for a contradiction, a bad name or a bad value
         """
-        from sb3_uduc.envs.specs.env_ids import (
-            canonical_value,
-            format_env_id,
-            format_value,
-        )  # they need TASKS
-
         fixed = {self.param(k).name: float(v) for k, v in (id_params or {}).items()}
         out: dict[str, float] = {}
         for key, value in params.items():
@@ -238,9 +279,9 @@ class TaskSpec:
                 rest = {k: v for k, v in fixed.items() if k != p.name}
                 with warnings.catch_warnings():  # the values were validated (and warned about) already
                     warnings.simplefilter("ignore", OutOfTestRangeWarning)
-                    this_id = format_env_id(self, fixed)
-                    in_id = format_env_id(self, {**fixed, p.name: fvalue})
-                    free_id = format_env_id(self, rest)
+                    this_id = self.format_id(fixed)
+                    in_id = self.format_id({**fixed, p.name: fvalue})
+                    free_id = self.format_id(rest)
                 raise EnvSpecError(
                     f"{this_id} fixes {p.name}={format_value(fixed[p.name])}, but the keyword argument "
                     f"{key}={value!r} contradicts it; give the value once: in the ID ({in_id!r}) or as a "

@@ -15,8 +15,8 @@ from sb3_uduc.envs.cartpole import (
     CartpoleBalanceEnv,
     cartpole_step,
 )
-from sb3_uduc.evaluation.robust_auc import robust_auc
 from sb3_uduc.experiments.cartpole.config import AXES, NOMINAL, TEST_RANGES, StudyConfig
+from sb3_uduc.metrics import robust_auc
 
 __all__ = ["auc_stats", "axis_grid", "evaluate_model", "mismatch_map"]
 

@@ -30,11 +30,11 @@ from typing import Any
 import numpy as np
 
 from sb3_uduc.evaluation.paired import bootstrap_mean_ci
-from sb3_uduc.evaluation.robust_auc import robust_auc
 from sb3_uduc.experiments.cartpole.config import AXES, NOMINAL, ModelSpec
 from sb3_uduc.experiments.cartpole.evaluation import axis_grid
 from sb3_uduc.experiments.cartpole_regime.cells import read_cells
 from sb3_uduc.experiments.cartpole_regime.config import RegimeStudyConfig, regime_key
+from sb3_uduc.metrics import robust_auc
 
 __all__ = ["compute_tables", "write_report"]
 

@@ -32,7 +32,11 @@ from __future__ import annotations
 from collections.abc import Mapping, Sequence
 from typing import Any
 
-from sb3_uduc.envs import EnvSpecError, TaskSpec, get_task, parse_env_id
+from sb3_uduc.envs.randomized.ranges import parse_randomize
+from sb3_uduc.envs.specs.env_ids import parse_env_id
+from sb3_uduc.envs.specs.errors import EnvSpecError
+from sb3_uduc.envs.specs.task_spec import TaskSpec
+from sb3_uduc.envs.specs.tasks import TASKS, get_task
 
 __all__ = [
     "DEFAULT_DR_RANGE",
@@ -91,8 +95,6 @@ def _task(task: str | TaskSpec) -> TaskSpec:
 
 
 def _domains_text() -> str:
-    from sb3_uduc.envs import TASKS
-
     names = [t.alias for t in TASKS.values() if t.domain in NAMED_DR_RANGES]
     return ", ".join(names)
 
@@ -141,8 +143,6 @@ def resolve_dr_ranges(
         what ``make_env(..., randomize=...)`` takes, recorded in cells, fingerprints and ``config.yml``)
     :raises DRRangeError: for a bad setting
     """
-    from sb3_uduc.envs.randomized import parse_randomize
-
     spec = _task(task)
     if isinstance(value, str):
         try:
