@@ -30,6 +30,7 @@ from sb3_uduc.dynamics.losses import LossModel, gaussian_nll
 from sb3_uduc.dynamics.objective import flat_loss_options, split_loss_options
 from sb3_uduc.dynamics.physics_ensemble import CartpolePhysicsEnsemble
 from sb3_uduc.dynamics.physics_trainer import PhysicsEnsembleTrainer
+from sb3_uduc.envs import default_reg_coef
 from sb3_uduc.experiments.cartpole.config import ModelSpec
 from sb3_uduc.model_check.check import LossSetting
 
@@ -121,11 +122,11 @@ def test_build_loss_reg_coef_mapping_and_table5() -> None:
     assert [build_loss(n, reg_coef=table).coef for n in LOSS_NAMES] == [0.0, 0.1, 0.01, 0.02]
     with pytest.raises(ValueError, match="reg_coef mapping has no entry for loss 'uduc'; it has: l2"):
         build_loss("uduc", reg_coef={"l2": 0.1})
-    assert build_loss("l2", task="walker_stand").coef == 0.1
-    assert build_loss("uduc", task="HumanoidWalk").coef == 1e-3
-    assert build_loss("uduc", reg_coef=0.5, task="walker_stand").coef == 0.5  # an explicit one wins
-    with pytest.raises(KeyError, match="WalkerStand"):
-        build_loss("uduc", task="Pendulum")
+    # a task's Table 5 value is the caller's to look up: the losses know no task
+    assert build_loss("l2", reg_coef=default_reg_coef("walker_stand", "l2")).coef == 0.1
+    assert build_loss("uduc", reg_coef=default_reg_coef("HumanoidWalk", "uduc")).coef == 1e-3
+    with pytest.raises(ValueError, match="unknown loss option"):
+        build_loss("uduc", task="walker_stand")
 
 
 def test_build_loss_errors_name_the_flat_option() -> None:
@@ -146,8 +147,8 @@ def test_build_loss_errors_name_the_flat_option() -> None:
 def test_a_loss_object_passes_through_and_refuses_flat_options() -> None:
     loss = UDUC(coef=0.3)
     assert build_loss(loss) is loss and build_loss(loss, uduc_tau=None) is loss
-    with pytest.raises(ValueError, match="give task, uduc_tau in it"):
-        build_loss(loss, uduc_tau=2.0, task="walker_stand")
+    with pytest.raises(ValueError, match="give reg_coef, uduc_tau in it"):
+        build_loss(loss, uduc_tau=2.0, reg_coef=0.1)
 
 
 @pytest.mark.parametrize("loss", [NLL(reduction="sum"), L2(coef=0.2), FDIV(squash="none"), UDUC(tau=3.0)])
@@ -159,7 +160,8 @@ def test_options_build_the_loss_again(loss: Loss) -> None:
 
 def test_split_loss_options() -> None:
     options, rest = split_loss_options({"nll_reduction": "sum", "patience": 3, "task": "x", "loss": "l2"})
-    assert options == {"nll_reduction": "sum", "task": "x"} and rest == {"patience": 3, "loss": "l2"}
+    # ``task`` is no loss option (the losses know no task): it stays with the trainer's other arguments
+    assert options == {"nll_reduction": "sum"} and rest == {"patience": 3, "task": "x", "loss": "l2"}
 
 
 # ---------------------------------------------------------------------- trainers

@@ -12,13 +12,12 @@ import torch
 from stable_baselines3.common.buffers import ReplayBuffer
 
 from sb3_uduc.dynamics import (
-    DEFAULT_REG_COEF,
     LOSS_NAMES,
     EnsembleTrainer,
     NonFiniteLossError,
     ProbabilisticEnsemble,
-    default_reg_coef,
 )
+from sb3_uduc.envs import DEFAULT_REG_COEF, default_reg_coef
 
 
 def _toy(n: int, seed: int, noise: float = 0.1, lo: float = -1.0, hi: float = 1.0) -> tuple[np.ndarray, ...]:
@@ -363,12 +362,20 @@ def test_loss_selection_and_table5_defaults() -> None:
     assert DEFAULT_REG_COEF["WalkerStand"]["uduc"] == 1e-2
     assert default_reg_coef("walker_walk", "fdiv") == 1e-3
     assert default_reg_coef("UDUC/HumanoidWalk-head0.1-v0", "fdiv") == 1e-4
-    assert EnsembleTrainer(_small(), loss="l2", task="walker_stand").reg_coef == 1e-1
+    # the trainer takes a plain coefficient; the task's Table 5 value is looked up by the caller
+    assert (
+        EnsembleTrainer(_small(), loss="l2", reg_coef=default_reg_coef("walker_stand", "l2")).reg_coef == 1e-1
+    )
+    with pytest.raises(TypeError, match="task"):
+        EnsembleTrainer(_small(), loss="l2", task="walker_stand")  # type: ignore[call-arg]
     assert EnsembleTrainer(_small(), loss="uduc").reg_coef == 1e-3  # fallback: Table 5's per-loss median
     with pytest.raises(ValueError, match="nll, l2, fdiv, uduc"):
         EnsembleTrainer(_small(), loss="mse")
     with pytest.raises(KeyError, match="WalkerStand"):
         default_reg_coef("cheetah_run", "uduc")
+    with pytest.raises(KeyError, match="nll, l2, fdiv, uduc"):
+        default_reg_coef("walker_stand", "mse")
+    assert tuple(next(iter(DEFAULT_REG_COEF.values()))) == LOSS_NAMES  # Table 5's losses are the registry's
     with pytest.raises(ValueError, match="reg_coef"):
         EnsembleTrainer(_small(), loss="nll", reg_coef=0.1)
     with pytest.raises(ValueError, match="step, round"):

@@ -10,6 +10,7 @@ from __future__ import annotations
 
 from sb3_uduc.dynamics.ensemble import ProbabilisticEnsemble
 from sb3_uduc.dynamics.losses import (
+    FALLBACK_REG_COEF,
     FDIV,
     L2,
     LOSS_NAMES,
@@ -27,11 +28,9 @@ from sb3_uduc.dynamics.losses import (
     uduc_loss,
 )
 from sb3_uduc.dynamics.objective import build_loss
-from sb3_uduc.dynamics.reg_coef import DEFAULT_REG_COEF, FALLBACK_REG_COEF, default_reg_coef
 from sb3_uduc.dynamics.trainer import EnsembleTrainer, NonFiniteLossError
 
 __all__ = [
-    "DEFAULT_REG_COEF",
     "FALLBACK_REG_COEF",
     "FDIV",
     "L2",
@@ -47,7 +46,6 @@ __all__ = [
     "NonFiniteLossError",
     "ProbabilisticEnsemble",
     "build_loss",
-    "default_reg_coef",
     "fdiv_regularizer",
     "gaussian_nll",
     "l2_penalty",

@@ -335,7 +335,7 @@ class Loss:
     computes its terms in :meth:`terms`. Instances are frozen and compare by value.
 
     :param coef: regularization coefficient ``lambda`` (finite, >= 0); each class's default is Table 5's
-        per-loss median (:data:`~sb3_uduc.dynamics.reg_coef.FALLBACK_REG_COEF`)
+        per-loss median (:data:`FALLBACK_REG_COEF`)
     :param reduction: reduction of the NLL over output dims, ``"mean"`` (default) or ``"sum"`` (Eq. 1
         literally); it sets the scale of ``L_PE`` (and so UDUC's effective temperature)
     """
@@ -544,6 +544,11 @@ LOSSES: dict[str, type[Loss]] = {cls.name: cls for cls in (NLL, L2, FDIV, UDUC)}
 
 #: Names accepted by :class:`~sb3_uduc.dynamics.trainer.EnsembleTrainer` (``loss=...``): the keys of :data:`LOSSES`.
 LOSS_NAMES: tuple[str, ...] = tuple(LOSSES)
+
+#: Each loss class's default coefficient (used when no ``reg_coef`` is given): the per-loss median over the
+#: paper's Table 5 (:data:`sb3_uduc.envs.DEFAULT_REG_COEF`, the walker_walk row): nll 0, l2 1e-2, fdiv 1e-3,
+#: uduc 1e-3.
+FALLBACK_REG_COEF: dict[str, float] = {name: cls().coef for name, cls in LOSSES.items()}
 
 
 def loss_class(name: str) -> type[Loss]:

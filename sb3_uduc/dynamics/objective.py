@@ -17,17 +17,16 @@ from torch import Tensor
 
 from sb3_uduc.dynamics.ensemble import ProbabilisticEnsemble
 from sb3_uduc.dynamics.losses import LOSSES, Loss, LossSettingError, loss_class
-from sb3_uduc.dynamics.reg_coef import default_reg_coef
 
 __all__ = ["NetworkLossModel", "build_loss", "flat_loss_options", "minibatch_loss", "split_loss_options"]
 
 
 def flat_loss_options() -> frozenset[str]:
-    """The flat keyword options that set a loss: every registered loss's, plus ``task`` (which picks Table 5).
+    """The flat keyword options that set a loss: every registered loss's.
 
-    :return: ``{"reg_coef", "task", "nll_reduction", "uduc_tau", "self_regularization", "fdiv_noise_scale", ...}``
+    :return: ``{"reg_coef", "nll_reduction", "uduc_tau", "self_regularization", "fdiv_noise_scale", ...}``
     """
-    return frozenset({"task"}.union(*(cls.flat_options for cls in LOSSES.values())))
+    return frozenset().union(*(cls.flat_options for cls in LOSSES.values()))
 
 
 def split_loss_options(kwargs: Mapping[str, Any]) -> tuple[dict[str, Any], dict[str, Any]]:
@@ -46,7 +45,6 @@ def build_loss(
     loss: str | Loss = "uduc",
     *,
     reg_coef: float | Mapping[str, float] | None = None,
-    task: str | None = None,
     **options: Any,
 ) -> Loss:
     """A loss object from the flat keyword options (``build_loss("uduc", reg_coef=0.01, uduc_tau=2.0)``).
@@ -58,22 +56,21 @@ def build_loss(
     :param loss: a name of :data:`~sb3_uduc.dynamics.losses.LOSSES`, or a loss object (returned as it is;
         its settings are then given in it, not here)
     :param reg_coef: the coefficient, a mapping ``{loss: coef}`` (how the zoo configs hold Table 5), or
-        ``None``: Table 5's value for ``task``, else the loss class's default
-        (:data:`~sb3_uduc.dynamics.reg_coef.FALLBACK_REG_COEF`)
-    :param task: task name whose Table 5 row gives ``reg_coef`` when it is ``None``
+        ``None``: the loss class's default (:data:`~sb3_uduc.dynamics.losses.FALLBACK_REG_COEF`). A task's
+        Table 5 value is the caller's to look up (:func:`sb3_uduc.envs.default_reg_coef`; the model-based
+        learners do it for their env)
     :param options: the other flat options of the losses (``nll_reduction``, ``uduc_tau``,
         ``self_regularization``, ``fdiv_noise_scale``, ``fdiv_squash``)
     :return: the loss object
     :raises ValueError: for an unknown loss or option, an invalid setting (the message names the flat
         option and its valid values), or options given with a loss object
-    :raises KeyError: when ``task`` has no Table 5 row
     """
     valid = flat_loss_options()
     unknown = sorted(set(options) - valid)
     if unknown:
         raise ValueError(f"unknown loss option(s) {', '.join(unknown)}; valid: {', '.join(sorted(valid))}")
     if isinstance(loss, Loss):
-        given = [k for k, v in {"reg_coef": reg_coef, "task": task, **options}.items() if v is not None]
+        given = [k for k, v in {"reg_coef": reg_coef, **options}.items() if v is not None]
         if given:
             raise ValueError(
                 f"loss is the loss object {loss!r}: give {', '.join(given)} in it (dataclasses.replace(loss, ...)), "
@@ -87,8 +84,6 @@ def build_loss(
                 f"reg_coef mapping has no entry for loss {cls.name!r}; it has: {', '.join(map(str, reg_coef))}"
             )
         reg_coef = reg_coef[cls.name]
-    if reg_coef is None and task is not None:
-        reg_coef = default_reg_coef(task, cls.name)
     settings = {f: options[flat] for flat, f in cls.flat_options.items() if options.get(flat) is not None}
     if reg_coef is not None:
         settings["coef"] = reg_coef

@@ -17,8 +17,9 @@ Every member's total loss also carries the log-variance bound penalty; members' 
 member's gradient is independent of the ensemble size. The parts of a round live beside this module: the
 loss's construction and the mini-batch loss in :mod:`~sb3_uduc.dynamics.objective`, the data handling in
 :mod:`~sb3_uduc.dynamics.training_data`, holdout scores and early stopping in :mod:`~sb3_uduc.dynamics.holdout`,
-the epoch loop and the round's metrics in :mod:`~sb3_uduc.dynamics.epoch_loop`, Table 5's coefficients in
-:mod:`~sb3_uduc.dynamics.reg_coef`.
+the epoch loop and the round's metrics in :mod:`~sb3_uduc.dynamics.epoch_loop`. The trainer takes a plain
+coefficient: Table 5's per-task values (:mod:`sb3_uduc.envs.specs.reg_coef`) are looked up by the model-based
+learner for its env.
 """
 
 from __future__ import annotations
@@ -94,11 +95,11 @@ class EnsembleTrainer:
 
     :param ensemble: the ensemble to train.
     :param loss: a loss object (:class:`~sb3_uduc.dynamics.losses.UDUC`, ...; then the flat loss options
-        below and ``task`` stay ``None``) or a name, ``"nll"``, ``"l2"``, ``"fdiv"`` or ``"uduc"``, with the
+        below stay ``None``) or a name, ``"nll"``, ``"l2"``, ``"fdiv"`` or ``"uduc"``, with the
         flat options (see :func:`~sb3_uduc.dynamics.objective.build_loss`).
     :param reg_coef: regularization coefficient ``lambda`` (must be ``None`` or 0 for ``"nll"``), or a mapping
-        ``{loss: coef}``; ``None``: Table 5's value for ``task``, else
-        :data:`~sb3_uduc.dynamics.reg_coef.FALLBACK_REG_COEF`.
+        ``{loss: coef}``; ``None``: the loss's default, :data:`~sb3_uduc.dynamics.losses.FALLBACK_REG_COEF`
+        (a task's Table 5 value: :func:`sb3_uduc.envs.default_reg_coef`).
     :param uduc_tau: UDUC temperature ``tau`` (``None``: 1).
     :param self_regularization: include each member's own target sample in its UDUC contrast set (``None``:
         yes).
@@ -132,7 +133,6 @@ class EnsembleTrainer:
         hundreds of steps).
     :param reset_best_per_round: start every round's best score empty (MBPO); ``False`` scores the round's
         starting weights first and restores them when no epoch beats them.
-    :param task: task name used to look up Table 5 when ``reg_coef`` is ``None``.
     :param seed: seed of the trainer's random generator (bootstrap, batches, samples).
     :param progress: show a rich progress bar over epochs.
     """
@@ -164,7 +164,6 @@ class EnsembleTrainer:
         max_grad_norm: float | None = None,
         target_normalization: bool = True,
         reset_best_per_round: bool = True,
-        task: str | None = None,
         seed: int | None = None,
         progress: bool = False,
     ) -> None:
@@ -173,7 +172,6 @@ class EnsembleTrainer:
         loss_object = build_loss(
             loss,
             reg_coef=reg_coef,
-            task=task,
             uduc_tau=uduc_tau,
             self_regularization=self_regularization,
             nll_reduction=nll_reduction,

@@ -54,6 +54,7 @@ from sb3_uduc.envs.specs.env_ids import (
     parse_env_id,
 )
 from sb3_uduc.envs.specs.errors import EnvSpecError, EnvSpecTypeError, OutOfTestRangeWarning
+from sb3_uduc.envs.specs.reg_coef import DEFAULT_REG_COEF, default_reg_coef
 from sb3_uduc.envs.specs.task_spec import (
     DEFAULT_RANGE_CONVENTION,
     GRID_SIZE,
@@ -67,6 +68,7 @@ from sb3_uduc.envs.specs.tasks import TASK_ALIASES, TASKS, get_task
 
 __all__ = [
     "DEFAULT_RANGE_CONVENTION",
+    "DEFAULT_REG_COEF",
     "EXAMPLE_IDS",
     "GRID_SIZE",
     "GYMNASIUM_LOOKUPS",
@@ -83,6 +85,7 @@ __all__ = [
     "TaskSpec",
     "all_grid_ids",
     "canonical_value",
+    "default_reg_coef",
     "ensure_registered",
     "format_env_id",
     "format_value",

@@ -149,9 +149,10 @@ class ModelRollouts(_Base):
             "reg_coef": self._resolved_reg_coef(),
             "uduc_tau": float(self.uduc_tau),
             "self_regularization": bool(self.self_regularization),
-            "task": self._reg_task(),
             **options,
         }
+        if flat["reg_coef"] is None:
+            flat["reg_coef"] = self._table5_reg_coef(loss)
         return build_loss(loss, **flat), rest
 
     def _build_model_env(self) -> None:
@@ -179,16 +180,18 @@ class ModelRollouts(_Base):
 
         return termination_fn(self.env_id)
 
-    def _reg_task(self) -> str | None:
+    def _table5_reg_coef(self, loss: str) -> float | None:
+        """Table 5's coefficient of the env's task for ``loss`` (:func:`sb3_uduc.envs.default_reg_coef`), or
+        ``None`` (no env ID, a task without a row, an unknown loss): the loss's own default then."""
         if self.env_id is None:
             return None
-        from sb3_uduc.dynamics.reg_coef import default_reg_coef
+        from sb3_uduc.dynamics.losses import loss_class
+        from sb3_uduc.envs.specs.reg_coef import default_reg_coef
 
         try:
-            default_reg_coef(self.env_id, self.model_loss)
-        except KeyError:
+            return default_reg_coef(self.env_id, loss_class(loss).name)
+        except (KeyError, ValueError):
             return None
-        return self.env_id
 
     def _resolved_reg_coef(self) -> float | None:
         if isinstance(self.reg_coef, Mapping):

@@ -1,8 +1,14 @@
-"""Regularization coefficients of the paper's Table 5 (``lambda`` of the L2, FDIV and UDUC losses) per task."""
+"""Regularization coefficients of the paper's Table 5 (``lambda`` of the L2, FDIV and UDUC losses) per task.
+
+A task property like Table 1's test ranges (:mod:`sb3_uduc.envs.specs.tasks`): the model-based learners look
+it up for their env when ``reg_coef`` is ``None`` and give the dynamics trainer the number; the trainer and the
+losses know no task (a loss class's own default coefficient is
+:data:`~sb3_uduc.dynamics.losses.FALLBACK_REG_COEF`).
+"""
 
 from __future__ import annotations
 
-from sb3_uduc.dynamics.losses import LOSS_NAMES, LOSSES
+__all__ = ["DEFAULT_REG_COEF", "default_reg_coef"]
 
 #: Regularization coefficients of Table 5 (``DEFAULT_REG_COEF[task][loss]``); "nll" (plain MBPO) has none.
 DEFAULT_REG_COEF: dict[str, dict[str, float]] = {
@@ -10,9 +16,8 @@ DEFAULT_REG_COEF: dict[str, dict[str, float]] = {
     "WalkerWalk": {"nll": 0.0, "l2": 1e-2, "fdiv": 1e-3, "uduc": 1e-3},
     "HumanoidWalk": {"nll": 0.0, "l2": 1e-2, "fdiv": 1e-4, "uduc": 1e-3},
 }
-#: Used when neither ``reg_coef`` nor ``task`` is given: each loss class's default coefficient, the per-loss
-#: median over Table 5's three tasks (which is the walker_walk row): nll 0, l2 1e-2, fdiv 1e-3, uduc 1e-3.
-FALLBACK_REG_COEF: dict[str, float] = {name: cls().coef for name, cls in LOSSES.items()}
+#: The losses of Table 5, in the order of :data:`~sb3_uduc.dynamics.losses.LOSS_NAMES` (a test checks it).
+TABLE5_LOSSES: tuple[str, ...] = ("nll", "l2", "fdiv", "uduc")
 
 
 def _task_key(task: str) -> str:
@@ -25,11 +30,12 @@ def default_reg_coef(task: str, loss: str) -> float:
     """Table 5's regularization coefficient for a task and loss.
 
     :param task: task name (``"WalkerStand"``, ``"walker_stand"`` or a UDUC env ID).
-    :param loss: one of :data:`~sb3_uduc.dynamics.losses.LOSS_NAMES`.
+    :param loss: one of :data:`TABLE5_LOSSES` (the names of :data:`~sb3_uduc.dynamics.losses.LOSS_NAMES`).
     :return: the coefficient (0 for ``"nll"``).
+    :raises KeyError: for another loss, or a task without a row
     """
-    if loss not in LOSS_NAMES:
-        raise KeyError(f"Unknown loss {loss!r}; valid choices: {', '.join(LOSS_NAMES)}")
+    if loss not in TABLE5_LOSSES:
+        raise KeyError(f"Unknown loss {loss!r}; valid choices: {', '.join(TABLE5_LOSSES)}")
     by_key = {_task_key(name): row for name, row in DEFAULT_REG_COEF.items()}
     key = _task_key(task)
     if key not in by_key:
