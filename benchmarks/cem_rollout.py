@@ -28,7 +28,7 @@ import torch
 
 def _planners(seed: int) -> tuple[Any, Any, Any]:
     from sb3_uduc.control.cem import CEMPlanner
-    from sb3_uduc.dynamics.physics_ensemble import CartpolePhysicsEnsemble
+    from sb3_uduc.control.physics_ensemble import CartpolePhysicsEnsemble
     from sb3_uduc.experiments.cartpole.config import StudyConfig
 
     cfg = StudyConfig()

@@ -15,8 +15,8 @@ from gymnasium.envs.classic_control.cartpole import CartPoleEnv
 from gymnasium.utils.env_checker import check_env as gym_check_env
 from stable_baselines3.common.env_checker import check_env as sb3_check_env
 
-from sb3_uduc.dynamics.physics_ensemble import CartpolePhysicsEnsemble
-from sb3_uduc.dynamics.physics_trainer import PhysicsEnsembleTrainer
+from sb3_uduc.control.physics_ensemble import CartpolePhysicsEnsemble
+from sb3_uduc.control.physics_trainer import PhysicsEnsembleTrainer
 from sb3_uduc.envs.cartpole import (
     THETA_THRESHOLD,
     CartpoleBalanceEnv,

@@ -9,7 +9,7 @@ from stable_baselines3.common.evaluation import evaluate_policy
 from stable_baselines3.common.monitor import Monitor
 
 from sb3_uduc.control.cem import CEMPlanner
-from sb3_uduc.dynamics.physics_ensemble import CartpolePhysicsEnsemble
+from sb3_uduc.control.physics_ensemble import CartpolePhysicsEnsemble
 from sb3_uduc.envs.cartpole import CartpoleBalanceEnv, cartpole_terminated
 
 

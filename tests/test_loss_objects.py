@@ -10,6 +10,8 @@ import numpy as np
 import pytest
 import torch
 
+from sb3_uduc.control.physics_ensemble import CartpolePhysicsEnsemble
+from sb3_uduc.control.physics_trainer import PhysicsEnsembleTrainer
 from sb3_uduc.dynamics import (
     FALLBACK_REG_COEF,
     FDIV,
@@ -28,8 +30,6 @@ from sb3_uduc.dynamics import (
 )
 from sb3_uduc.dynamics.losses import LossModel, gaussian_nll
 from sb3_uduc.dynamics.objective import flat_loss_options, split_loss_options
-from sb3_uduc.dynamics.physics_ensemble import CartpolePhysicsEnsemble
-from sb3_uduc.dynamics.physics_trainer import PhysicsEnsembleTrainer
 from sb3_uduc.envs import default_reg_coef
 from sb3_uduc.experiments.cartpole.config import ModelSpec
 from sb3_uduc.model_check.check import LossSetting

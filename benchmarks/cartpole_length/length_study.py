@@ -76,7 +76,7 @@ class FixedPhysicsModel:
     """``B`` identical cart-pole members with fixed ``(m, l)`` and a configurable force/time step.
 
     Implements the :class:`~sb3_uduc.control.cem.EnsembleDynamics` protocol like
-    :class:`~sb3_uduc.dynamics.physics_ensemble.CartpolePhysicsEnsemble.single`, but also for a non-default
+    :class:`~sb3_uduc.control.physics_ensemble.CartpolePhysicsEnsemble.single`, but also for a non-default
     ``force_mag``/``dt`` (which the ensemble class does not expose).
 
     :param pole_mass: the model's pole mass

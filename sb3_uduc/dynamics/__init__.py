@@ -2,8 +2,9 @@
 
 The losses are objects (:class:`NLL`, :class:`L2`, :class:`FDIV`, :class:`UDUC`, registered by name in
 :data:`LOSSES`; :func:`build_loss` makes one from the flat options ``loss="uduc", reg_coef=..., uduc_tau=...``).
-The cart-pole study's physics-parameter ensemble lives beside them in
-:mod:`sb3_uduc.dynamics.physics_ensemble` and :mod:`sb3_uduc.dynamics.physics_trainer` (not imported here).
+The cart-pole study's physics-parameter ensemble, which takes the same loss objects, is a tool of that study:
+:mod:`sb3_uduc.control.physics_ensemble` and :mod:`sb3_uduc.control.physics_trainer` (the lab; nothing of the
+library imports them).
 """
 
 from __future__ import annotations

@@ -256,7 +256,7 @@ class LossModel(Protocol[_In_contra]):
 
     The neural ensemble's inputs are normalized ``[N, in]`` or ``[B, N, in]`` tensors
     (:class:`~sb3_uduc.dynamics.objective.NetworkLossModel`), the cart-pole physics ensemble's are
-    ``(obs, actions)`` pairs (:class:`~sb3_uduc.dynamics.physics_trainer.PhysicsLossModel`). A model needs only
+    ``(obs, actions)`` pairs (:class:`~sb3_uduc.control.physics_trainer.PhysicsLossModel`). A model needs only
     the methods of the losses it is trained with: every loss calls :meth:`member_predictions`, UDUC
     :meth:`target_samples`, L2 :meth:`member_parameters`, FDIV :meth:`probe_means`.
     """

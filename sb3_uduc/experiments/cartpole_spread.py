@@ -30,8 +30,8 @@ from typing import Any
 import numpy as np
 import torch
 
-from sb3_uduc.dynamics.physics_ensemble import CartpolePhysicsEnsemble
-from sb3_uduc.dynamics.physics_trainer import PhysicsEnsembleTrainer
+from sb3_uduc.control.physics_ensemble import CartpolePhysicsEnsemble
+from sb3_uduc.control.physics_trainer import PhysicsEnsembleTrainer
 from sb3_uduc.envs.cartpole import NOMINAL_POLE_LENGTH, NOMINAL_POLE_MASS, CartpoleBalanceEnv
 from sb3_uduc.experiments.cartpole.config import StudyConfig
 

@@ -18,7 +18,7 @@ One command reproduces the three results and writes PNGs + CSVs into ``--out`` (
 
 Training follows Algorithm 2 / Table 6: 500 steps on the nominal task (m = 0.1, l = 1.0) with CEM-MPC on the
 current model (target parameters), a model update every 100 steps (``epochs`` passes of batch-32 Adam steps,
-lr 1e-3, see :class:`~sb3_uduc.dynamics.physics_trainer.PhysicsEnsembleTrainer`). Methods: ``uduc`` (UDUC loss),
+lr 1e-3, see :class:`~sb3_uduc.control.physics_trainer.PhysicsEnsembleTrainer`). Methods: ``uduc`` (UDUC loss),
 ``ensemble`` (NLL), ``single`` (all members = training parameters), ``uniform`` (3 x 3 log-grid around them).
 
 The package: :mod:`~sb3_uduc.experiments.cartpole.config` (methods, :class:`ModelSpec`, :class:`StudyConfig`),

@@ -12,8 +12,8 @@ from dataclasses import dataclass, replace
 from typing import Any
 
 from sb3_uduc.control.cem import CEMPlanner
+from sb3_uduc.control.physics_ensemble import CartpolePhysicsEnsemble
 from sb3_uduc.dynamics.losses import NLL, UDUC, Loss
-from sb3_uduc.dynamics.physics_ensemble import CartpolePhysicsEnsemble
 from sb3_uduc.envs.cartpole import (
     MAX_EPISODE_STEPS,
     NOISE_STD,

@@ -6,7 +6,7 @@ from collections.abc import Sequence
 
 import numpy as np
 
-from sb3_uduc.dynamics.physics_ensemble import CartpolePhysicsEnsemble
+from sb3_uduc.control.physics_ensemble import CartpolePhysicsEnsemble
 from sb3_uduc.envs.cartpole import (
     NOMINAL_POLE_LENGTH,
     NOMINAL_POLE_MASS,

@@ -1,6 +1,6 @@
 """Trainer of the cart-pole physics-parameter ensemble (paper Sec. 4.3, Algorithm 2's model update).
 
-:class:`PhysicsEnsembleTrainer` fits a :class:`~sb3_uduc.dynamics.physics_ensemble.CartpolePhysicsEnsemble`
+:class:`PhysicsEnsembleTrainer` fits a :class:`~sb3_uduc.control.physics_ensemble.CartpolePhysicsEnsemble`
 with the loss objects of :mod:`sb3_uduc.dynamics.losses` that the neural ensemble's trainer uses too:
 :class:`~sb3_uduc.dynamics.losses.NLL` (the paper's "ensemble") or :class:`~sb3_uduc.dynamics.losses.UDUC`
 (temperature ``tau``, self-regularization, negatives sampled from Polyak-averaged target copies of the
@@ -14,9 +14,9 @@ from collections.abc import Iterable
 import numpy as np
 import torch
 
+from sb3_uduc.control.physics_ensemble import CartpolePhysicsEnsemble
 from sb3_uduc.dynamics.losses import Loss, gaussian_nll
 from sb3_uduc.dynamics.objective import build_loss
-from sb3_uduc.dynamics.physics_ensemble import CartpolePhysicsEnsemble
 from sb3_uduc.envs.cartpole import cartpole_step
 
 __all__ = ["PHYSICS_LOSSES", "PhysicsEnsembleTrainer", "PhysicsLossModel"]

@@ -6,7 +6,7 @@ pole mass ``m_b`` and FULL pole length ``l_b`` (learned as ``log m_b``, ``log l_
 the task's fixed process noise as its (not learned) variance. It follows the ``ProbabilisticEnsemble.predict``
 contract of docs/ARCHITECTURE.md, so :class:`~sb3_uduc.control.cem.CEMPlanner` can drive it.
 
-:class:`~sb3_uduc.dynamics.physics_trainer.PhysicsEnsembleTrainer` fits it with the NLL or the UDUC loss.
+:class:`~sb3_uduc.control.physics_trainer.PhysicsEnsembleTrainer` fits it with the NLL or the UDUC loss.
 """
 
 from __future__ import annotations
