@@ -348,6 +348,29 @@ def test_rl_zoo3_launcher_uses_the_learners_zoo_file():
 # ------------------------------------------------------------------------------------------ sweep
 
 
+def test_every_list_of_learners_reads_the_one_registry():
+    import sb3_uduc
+    from sb3_uduc import learners, registry, zoo
+    from sb3_uduc.evaluation.algorithms import ALGORITHMS
+    from sb3_uduc.model_based.persistence import _POLICY_MODULES
+    from sb3_uduc.train.arguments import ALGOS
+
+    assert learners.LEARNERS is registry.LEARNERS and learners.get_learner is registry.get_learner
+    assert (
+        ALGOS
+        == registry.ALGO_NAMES
+        == tuple(n for lrn in LEARNERS.values() for n in (f"{lrn.name}_with_model", lrn.name))
+    )
+    assert zoo.MODEL_BASED_ALGOS == registry.ZOO_NAMES == tuple(lrn.zoo_name for lrn in LEARNERS.values())
+    assert set(_POLICY_MODULES) == {lrn.policy_module for lrn in LEARNERS.values()}
+    for lrn in LEARNERS.values():
+        module, _, cls = lrn.model_based.partition(":")
+        assert sb3_uduc._LAZY[cls] == module and _POLICY_MODULES[lrn.policy_module] == (lrn.label, cls)
+        assert lrn.name in ALGORITHMS and ALGORITHMS[lrn.name].learner == lrn.name
+        if lrn.available():
+            assert lrn.model_based_class().zoo_name == lrn.zoo_name
+
+
 def test_sweep_names_every_learner_and_loss():
     from sb3_uduc.evaluation.algorithms import ALGORITHMS, get_algorithm, validate_algorithms
 
