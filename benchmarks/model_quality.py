@@ -35,7 +35,7 @@ from stable_baselines3 import SAC
 from sb3_uduc import tune_malloc
 from sb3_uduc.dynamics import ProbabilisticEnsemble
 from sb3_uduc.dynamics.trainer import EnsembleTrainer
-from sb3_uduc.envs import make_env
+from sb3_uduc.envs import default_reg_coef, make_env
 
 #: name -> (loss, trainer options, ensemble options)
 CONFIGS: dict[str, tuple[str, dict[str, Any], dict[str, Any]]] = {
@@ -94,7 +94,7 @@ def make_trainer(name: str, args: argparse.Namespace, seed: int, converge: bool)
         ens,
         loss=loss,
         lr=args.lr,
-        task="WalkerStand",
+        reg_coef=default_reg_coef("WalkerStand", loss),  # Table 5 (the trainer takes the number)
         max_steps=None if converge else args.max_steps,
         seed=seed,
         **trainer_kwargs,
