@@ -105,8 +105,10 @@ class AlgorithmSpec:
 
     @property
     def zoo_name(self) -> str:
-        """The learner's zoo config name (``sac_with_model``, ``td3_with_model``, ...)."""
-        return f"{self.learner}_with_model"
+        """The learner's zoo config name (``sac_with_model``, ``td3_with_model``, ...; the registry's)."""
+        from sb3_uduc.registry import get_learner
+
+        return get_learner(self.learner).zoo_name
 
     def kwarg_names(self) -> set[str]:
         """The constructor arguments of the class (``policy`` included).

@@ -259,6 +259,7 @@ def _default_out(cfg: Any, fingerprint: dict[str, Any]) -> Path:
     from sb3_uduc.envs import get_task
     from sb3_uduc.evaluation.algorithm_hyperparams import zoo_entry
     from sb3_uduc.evaluation.algorithms import get_algorithm
+    from sb3_uduc.registry import get_learner
 
     zoo = zoo_entry(fingerprint["env_id"], cfg.zoo_variant) if not cfg.model_path else None
     content: dict[str, Any] = {"settings": fingerprint, "zoo": zoo}
@@ -267,7 +268,8 @@ def _default_out(cfg: Any, fingerprint: dict[str, Any]) -> Path:
         learners
     ):  # the other learners' zoo files too (absent for SAC-only sweeps: their folders stay the same)
         content["zoo_learners"] = {
-            name: zoo_entry(fingerprint["env_id"], cfg.zoo_variant, f"{name}_with_model") for name in learners
+            name: zoo_entry(fingerprint["env_id"], cfg.zoo_variant, get_learner(name).zoo_name)
+            for name in learners
         }
     blob = json.dumps(content, sort_keys=True, default=str)
     digest = hashlib.sha256(blob.encode()).hexdigest()[:8]
