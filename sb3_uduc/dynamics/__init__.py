@@ -2,14 +2,16 @@
 
 The losses are objects (:class:`NLL`, :class:`L2`, :class:`FDIV`, :class:`UDUC`, registered by name in
 :data:`LOSSES`; :func:`build_loss` makes one from the flat options ``loss="uduc", reg_coef=..., uduc_tau=...``).
-The cart-pole study's physics-parameter ensemble lives beside them in
-:mod:`sb3_uduc.dynamics.physics_ensemble` and :mod:`sb3_uduc.dynamics.physics_trainer` (not imported here).
+The cart-pole study's physics-parameter ensemble, which takes the same loss objects, is a tool of that study:
+:mod:`sb3_uduc.control.physics_ensemble` and :mod:`sb3_uduc.control.physics_trainer` (the lab; nothing of the
+library imports them).
 """
 
 from __future__ import annotations
 
 from sb3_uduc.dynamics.ensemble import ProbabilisticEnsemble
 from sb3_uduc.dynamics.losses import (
+    FALLBACK_REG_COEF,
     FDIV,
     L2,
     LOSS_NAMES,
@@ -27,11 +29,9 @@ from sb3_uduc.dynamics.losses import (
     uduc_loss,
 )
 from sb3_uduc.dynamics.objective import build_loss
-from sb3_uduc.dynamics.reg_coef import DEFAULT_REG_COEF, FALLBACK_REG_COEF, default_reg_coef
 from sb3_uduc.dynamics.trainer import EnsembleTrainer, NonFiniteLossError
 
 __all__ = [
-    "DEFAULT_REG_COEF",
     "FALLBACK_REG_COEF",
     "FDIV",
     "L2",
@@ -47,7 +47,6 @@ __all__ = [
     "NonFiniteLossError",
     "ProbabilisticEnsemble",
     "build_loss",
-    "default_reg_coef",
     "fdiv_regularizer",
     "gaussian_nll",
     "l2_penalty",

@@ -214,8 +214,13 @@ def _list(console: Any) -> None:
     from rich.table import Table
 
     from sb3_uduc.envs import TASKS
+    from sb3_uduc.envs.randomized.dr_ranges import (
+        DR_RANGE_NAMES,
+        NAMED_DR_RANGES,
+        describe_dr_ranges,
+        resolve_dr_ranges,
+    )
     from sb3_uduc.evaluation.algorithms import ALGORITHMS
-    from sb3_uduc.evaluation.dr import DR_RANGE_NAMES, NAMED_DR_RANGES, describe_dr_ranges, resolve_dr_ranges
     from sb3_uduc.evaluation.presets import PRESETS
 
     t = Table(title="tasks (--task) and perturbed parameters (--params; Table 1)")
@@ -254,6 +259,7 @@ def _default_out(cfg: Any, fingerprint: dict[str, Any]) -> Path:
     from sb3_uduc.envs import get_task
     from sb3_uduc.evaluation.algorithm_hyperparams import zoo_entry
     from sb3_uduc.evaluation.algorithms import get_algorithm
+    from sb3_uduc.registry import get_learner
 
     zoo = zoo_entry(fingerprint["env_id"], cfg.zoo_variant) if not cfg.model_path else None
     content: dict[str, Any] = {"settings": fingerprint, "zoo": zoo}
@@ -262,7 +268,8 @@ def _default_out(cfg: Any, fingerprint: dict[str, Any]) -> Path:
         learners
     ):  # the other learners' zoo files too (absent for SAC-only sweeps: their folders stay the same)
         content["zoo_learners"] = {
-            name: zoo_entry(fingerprint["env_id"], cfg.zoo_variant, f"{name}_with_model") for name in learners
+            name: zoo_entry(fingerprint["env_id"], cfg.zoo_variant, get_learner(name).zoo_name)
+            for name in learners
         }
     blob = json.dumps(content, sort_keys=True, default=str)
     digest = hashlib.sha256(blob.encode()).hexdigest()[:8]
@@ -340,7 +347,7 @@ def _config_from_args(args: argparse.Namespace, console: Any) -> tuple[SweepConf
     env_id = _env_of_model(args, console)
     dr_ranges = None
     if args.dr_ranges is not None:
-        from sb3_uduc.evaluation.dr import parse_dr_items
+        from sb3_uduc.envs.randomized.dr_ranges import parse_dr_items
 
         dr_ranges = parse_dr_items(args.dr_ranges, where="--dr-ranges")
     hyperparams = None
@@ -398,7 +405,7 @@ def _print_plan(args: argparse.Namespace, cfg: SweepConfig, plan: SweepPlan, out
     if plan.train:
         console.print(hyperparams_rich_table(effective_hyperparams(plan), plan.labels, list(cfg.hyperparams)))
     if plan.dr_ranges is not None:
-        from sb3_uduc.evaluation.dr import describe_dr_ranges
+        from sb3_uduc.envs.randomized.dr_ranges import describe_dr_ranges
 
         console.print(
             f"domain randomization ({' '.join(cfg.randomized_algos)}): trained on {plan.nominal_env_id} with "
