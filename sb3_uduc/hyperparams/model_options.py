@@ -69,7 +69,7 @@ class ModelOptions:
 
     model_loss: str = _option(
         "uduc",
-        option_spec("a model loss name (valid choices: nll, l2, fdiv, uduc)", check_model_loss),
+        option_spec("a model loss name", check_model_loss),
         'ensemble loss: ``"nll"`` (plain MBPO), ``"l2"``, ``"fdiv"`` or ``"uduc"``',
     )
     ensemble_size: int = _option(5, _POSITIVE_INT, "number of members ``B`` (Table 4: 5, humanoid 7)")
@@ -133,7 +133,7 @@ class ModelOptions:
     reg_coef: float | Mapping[str, float] | None = _option(
         None,
         option_spec(
-            "a number >= 0 or a mapping {loss: number >= 0} (losses nll, l2, fdiv, uduc)",
+            "a number >= 0 or a mapping {model loss name: number >= 0}",
             check_reg_coef,
             none=True,
             none_means="Table 5",

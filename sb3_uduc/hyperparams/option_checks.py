@@ -54,7 +54,7 @@ def check_model_loss(value: Any, convert: bool) -> Any:
     """
     names = _loss_names()
     if not isinstance(value, str) or value not in names:
-        raise Reject()
+        raise Reject(f"valid choices: {', '.join(names)}")
     return value
 
 

@@ -180,11 +180,12 @@ def check_args(args: argparse.Namespace) -> None:
         if value is not None and value < lo:
             raise ValueError(f"{option} must be an integer >= {lo}, got {value}")
     if args.model_loss is not None:
-        from sb3_uduc.hyperparams.schema import HYPERPARAMETERS, validate_hyperparams
+        from sb3_uduc.dynamics.losses import LOSS_NAMES
+        from sb3_uduc.hyperparams.schema import validate_hyperparams
 
         if not args.algo.endswith("_with_model"):
             raise ValueError(
                 f"--model-loss {args.model_loss} needs --algo {args.algo}_with_model (--algo {args.algo} has no "
-                f"dynamics model); --model-loss accepts {HYPERPARAMETERS['model_loss'].expected}"
+                f"dynamics model); --model-loss accepts a model loss name (valid choices: {', '.join(LOSS_NAMES)})"
             )
         validate_hyperparams({"model_loss": args.model_loss}, where="--model-loss")
