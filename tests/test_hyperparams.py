@@ -64,7 +64,7 @@ def test_valid_values_are_converted(kwargs, expected):
         ("learning_rate", "lin_3e-4", "a number > 0 or a schedule callable"),
         ("ent_coef", "auto_x", "'auto_<initial value > 0>'"),
         ("rollout_schedule", [20, 10, 1, 1], "epoch_a <= epoch_b"),
-        ("reg_coef", {"mse": 0.1}, "a mapping {loss: number >= 0}"),
+        ("reg_coef", {"mse": 0.1}, "a mapping {model loss name: number >= 0}"),
         ("train_freq", [1, "hour"], "'step' | 'episode'"),
         ("self_regularization", "yes", "a bool"),
         ("gamma", "nan", "a number in [0, 1]"),
@@ -100,7 +100,8 @@ def test_schema_covers_every_constructor_option():
 
     assert set(SACWithModel.valid_kwargs()) - set(HYPERPARAMETERS) == {"zoo_variant", "zoo_conf"}
     assert set(FastSAC.valid_kwargs()) <= set(HYPERPARAMETERS)
-    assert f"(valid choices: {', '.join(LOSS_NAMES)})" in HYPERPARAMETERS["model_loss"].expected
+    with pytest.raises(HyperparameterError, match=rf"\(valid choices: {', '.join(LOSS_NAMES)}\)"):
+        validate_hyperparams({"model_loss": "mse"})
 
 
 # -------------------------------------------------------------------------------------------- zoo YAML
