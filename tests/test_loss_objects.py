@@ -4,7 +4,7 @@ from __future__ import annotations
 
 import dataclasses
 import math
-from typing import ClassVar
+from typing import Any, ClassVar
 
 import numpy as np
 import pytest
@@ -218,6 +218,31 @@ def test_physics_trainer_takes_the_same_loss_objects() -> None:
     )
     assert ModelSpec("uduc", tau=2.0, self_regularization=False).loss("sum") == flat.loss
     assert ModelSpec("ensemble").loss() == NLL()
+
+
+def test_both_trainers_run_the_shared_training_loop(monkeypatch: pytest.MonkeyPatch) -> None:
+    from sb3_uduc.control import physics_trainer
+    from sb3_uduc.dynamics import TrainableEnsemble, epoch_loop, trainer
+
+    physics = CartpolePhysicsEnsemble.random_init(3, seed=1)
+    neural = ProbabilisticEnsemble(2, 1, ensemble_size=2, hidden_sizes=(8,), device="cpu")
+    assert isinstance(physics, TrainableEnsemble) and isinstance(neural, TrainableEnsemble)
+    calls: list[int] = []
+    run_epochs = epoch_loop.run_epochs
+
+    def counting(*args: Any, **kwargs: Any) -> Any:
+        calls.append(len(calls))
+        return run_epochs(*args, **kwargs)
+
+    monkeypatch.setattr(physics_trainer, "run_epochs", counting)
+    monkeypatch.setattr(trainer, "run_epochs", counting)
+    rng = np.random.default_rng(0)
+    obs = rng.normal(scale=0.1, size=(40, 4)).astype(np.float32)
+    act = rng.uniform(-1, 1, size=(40, 1)).astype(np.float32)
+    info = PhysicsEnsembleTrainer(physics, epochs=2, batch_size=16, seed=0).fit(obs, act, obs)
+    assert info["grad_steps"] == 6.0 and np.isfinite(info["train_loss"])
+    EnsembleTrainer(neural, loss="nll", seed=0).fit(obs[:, :2], act, obs[:, :2], obs[:, 0], max_epochs=1)
+    assert calls == [0, 1]
 
 
 def test_model_check_setting_builds_the_loss_object() -> None:

@@ -4,7 +4,9 @@ Member ``b`` is ``f_b(s' | s, a) = N(cartpole_step(s, a; m_b, l_b), noise_std^2 
 ``UDUC/CartpoleBalance-v0`` (:func:`sb3_uduc.envs.cartpole.cartpole_step`, in torch) with its own learnable
 pole mass ``m_b`` and FULL pole length ``l_b`` (learned as ``log m_b``, ``log l_b`` so they stay positive), and
 the task's fixed process noise as its (not learned) variance. It follows the ``ProbabilisticEnsemble.predict``
-contract of docs/ARCHITECTURE.md, so :class:`~sb3_uduc.control.cem.CEMPlanner` can drive it.
+contract of docs/ARCHITECTURE.md, so :class:`~sb3_uduc.control.cem.CEMPlanner` can drive it, and the
+:class:`~sb3_uduc.dynamics.epoch_loop.TrainableEnsemble` protocol (``ensemble_size``, ``ordered_parameters``,
+``update_target``), so the library's training loop can train it.
 
 :class:`~sb3_uduc.control.physics_trainer.PhysicsEnsembleTrainer` fits it with the NLL or the UDUC loss.
 """
@@ -154,6 +156,13 @@ class CartpolePhysicsEnsemble(nn.Module):
     def ensemble_size(self) -> int:
         """Number of members B."""
         return int(self.log_mass.shape[0])
+
+    def ordered_parameters(self) -> list[nn.Parameter]:
+        """The learnable parameters in a fixed order, ``[log_mass, log_length]`` (the trainer's optimizer's).
+
+        :return: the two ``[B]`` parameters
+        """
+        return [self.log_mass, self.log_length]
 
     def params(self, use_target: bool = False) -> tuple[torch.Tensor, torch.Tensor]:
         """``([B] pole masses, [B] full pole lengths)`` of the online (or target) parameters.

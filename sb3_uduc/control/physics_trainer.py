@@ -4,17 +4,21 @@
 with the loss objects of :mod:`sb3_uduc.dynamics.losses` that the neural ensemble's trainer uses too:
 :class:`~sb3_uduc.dynamics.losses.NLL` (the paper's "ensemble") or :class:`~sb3_uduc.dynamics.losses.UDUC`
 (temperature ``tau``, self-regularization, negatives sampled from Polyak-averaged target copies of the
-parameters), evaluated through :class:`PhysicsLossModel`.
+parameters), evaluated through :class:`PhysicsLossModel`, and the library's training loop
+(:func:`~sb3_uduc.dynamics.epoch_loop.run_epochs`, :func:`~sb3_uduc.dynamics.epoch_loop.gradient_step`): what is
+the physics trainer's own is its data (per-member bootstrap resamples, one shared order per epoch), the loss of a
+minibatch and its metrics.
 """
 
 from __future__ import annotations
 
-from collections.abc import Iterable
+from collections.abc import Iterable, Iterator
 
 import numpy as np
 import torch
 
 from sb3_uduc.control.physics_ensemble import CartpolePhysicsEnsemble
+from sb3_uduc.dynamics.epoch_loop import gradient_step, run_epochs
 from sb3_uduc.dynamics.losses import Loss, gaussian_nll
 from sb3_uduc.dynamics.objective import build_loss
 from sb3_uduc.envs.cartpole import cartpole_step
@@ -154,7 +158,7 @@ class PhysicsEnsembleTrainer:
         self.batch_size = int(batch_size)
         self.epochs = int(epochs)
         self.bootstrap = bool(bootstrap)
-        self.optimizer = torch.optim.Adam([ensemble.log_mass, ensemble.log_length], lr=lr)
+        self.optimizer = torch.optim.Adam(ensemble.ordered_parameters(), lr=lr)
         self.generator = torch.Generator()
         if seed is None:
             self.generator.seed()  # non-deterministic, without touching torch's global RNG
@@ -179,6 +183,20 @@ class PhysicsEnsembleTrainer:
         reg = terms.regularizer
         return terms.per_row, torch.zeros_like(terms.per_row) if reg is None else reg
 
+    def _step(self, batch: tuple[torch.Tensor, torch.Tensor, torch.Tensor]) -> dict[str, float]:
+        """One gradient step on a minibatch ``(obs, actions, next_obs)`` (``[B, n, .]``), then the Polyak update.
+
+        :param batch: every member's rows
+        :return: ``train_loss`` (per member and row) and ``regularizer`` (per row) of the batch
+        """
+        per_row, reg_rows = self.loss_terms(*batch)
+        loss = per_row.mean(dim=1).sum()
+        gradient_step(self.ensemble, self.optimizer, loss, target_rho=self.target_rho)
+        return {
+            "train_loss": float(loss.detach()) / self.ensemble.ensemble_size,
+            "regularizer": float(reg_rows.detach().mean()),
+        }
+
     def fit(self, obs: np.ndarray, actions: np.ndarray, next_obs: np.ndarray) -> dict[str, float]:
         """One model update: ``epochs`` passes of minibatches over the (per-member bootstrapped) data.
 
@@ -199,33 +217,22 @@ class PhysicsEnsembleTrainer:
             rows = torch.randint(n, (n_members, n), generator=self.generator)
         else:
             rows = torch.arange(n).expand(n_members, n)
-        steps = 0
-        loss_sum = reg_sum = 0.0
-        n_batches = 0
-        for _ in range(self.epochs):
-            order = rows[:, torch.randperm(n, generator=self.generator)]
-            loss_sum = reg_sum = 0.0
-            n_batches = 0
+
+        def epoch_batches() -> Iterator[tuple[torch.Tensor, torch.Tensor, torch.Tensor]]:
+            order = rows[:, torch.randperm(n, generator=self.generator)]  # one order, every member its rows
             for start in range(0, n, self.batch_size):
                 idx = order[:, start : start + self.batch_size]  # [B, n_batch]
-                per_row, reg_rows = self.loss_terms(o[idx], a[idx], o2[idx])
-                loss = per_row.mean(dim=1).sum()
-                self.optimizer.zero_grad(set_to_none=True)
-                loss.backward()
-                self.optimizer.step()
-                self.ensemble.update_target(self.target_rho)
-                steps += 1
-                n_batches += 1
-                loss_sum += float(loss.detach()) / n_members
-                reg_sum += float(reg_rows.detach().mean())
+                yield o[idx], a[idx], o2[idx]
+
+        _, steps, stats = run_epochs(epoch_batches, self._step, max_epochs=self.epochs)
         self.n_updates += 1
         with torch.no_grad():
             nll = gaussian_nll(
                 self.ensemble.member_means(o, a), self.ensemble.logvar, o2, self.loss.reduction
             )
         return {
-            "train_loss": loss_sum / max(n_batches, 1),
-            "regularizer": reg_sum / max(n_batches, 1),
+            "train_loss": stats.get("train_loss", 0.0),
+            "regularizer": stats.get("regularizer", 0.0),
             "data_nll": float(nll.mean()),
             "grad_steps": float(steps),
         }

@@ -2,14 +2,16 @@
 
 The losses are objects (:class:`NLL`, :class:`L2`, :class:`FDIV`, :class:`UDUC`, registered by name in
 :data:`LOSSES`; :func:`build_loss` makes one from the flat options ``loss="uduc", reg_coef=..., uduc_tau=...``).
-The cart-pole study's physics-parameter ensemble, which takes the same loss objects, is a tool of that study:
-:mod:`sb3_uduc.control.physics_ensemble` and :mod:`sb3_uduc.control.physics_trainer` (the lab; nothing of the
-library imports them).
+The training loop (:mod:`~sb3_uduc.dynamics.epoch_loop`) is typed against :class:`TrainableEnsemble`. The
+cart-pole study's physics-parameter ensemble, which takes the same loss objects and the same loop, is a tool of
+that study: :mod:`sb3_uduc.control.physics_ensemble` and :mod:`sb3_uduc.control.physics_trainer` (the lab;
+nothing of the library imports them).
 """
 
 from __future__ import annotations
 
 from sb3_uduc.dynamics.ensemble import ProbabilisticEnsemble
+from sb3_uduc.dynamics.epoch_loop import TrainableEnsemble
 from sb3_uduc.dynamics.losses import (
     FALLBACK_REG_COEF,
     FDIV,
@@ -46,6 +48,7 @@ __all__ = [
     "LossTerms",
     "NonFiniteLossError",
     "ProbabilisticEnsemble",
+    "TrainableEnsemble",
     "build_loss",
     "fdiv_regularizer",
     "gaussian_nll",

@@ -1,58 +1,166 @@
-"""The epoch loop of one :class:`~sb3_uduc.dynamics.trainer.EnsembleTrainer` round, and the round's metrics.
+"""The training loop both ensemble trainers share: the gradient step, the epoch loop, and a round's metrics.
 
-:func:`run_epochs` runs mini-batch gradient steps over the round's data epoch after epoch until the epoch or
-step cap is reached or :class:`~sb3_uduc.dynamics.holdout.EarlyStopping` runs out of patience;
-:func:`round_metrics` turns the last epoch's statistics and the final holdout scores into the floats
-:meth:`~sb3_uduc.dynamics.trainer.EnsembleTrainer.fit` returns.
+The loop is typed against :class:`TrainableEnsemble`, the few things of a model it touches (its parameters in
+a fixed order and the Polyak update of its target copies), so the neural ensemble's
+:class:`~sb3_uduc.dynamics.trainer.EnsembleTrainer` and the cart-pole study's physics-parameter trainer
+(:class:`~sb3_uduc.control.physics_trainer.PhysicsEnsembleTrainer`) run the same code:
+
+- :func:`gradient_step` (the physics trainer's) and :func:`checked_gradient_step` (the neural trainer's: it
+  refuses a non-finite loss or gradient and clips the gradient norm): one optimizer step on a loss, then the
+  Polyak update of the targets;
+- :func:`run_epochs`: mini-batch steps epoch after epoch until the epoch or step cap is reached or an
+  after-epoch check (the neural trainer's :class:`~sb3_uduc.dynamics.holdout.EarlyStopping`) ends the round;
+- :func:`round_metrics`: the floats :meth:`~sb3_uduc.dynamics.trainer.EnsembleTrainer.fit` returns.
+
+What differs between the trainers stays with them: the data (batches), the loss of a batch and the metrics.
 """
 
 from __future__ import annotations
 
+import math
 import time
-from collections.abc import Callable
+from collections.abc import Callable, Iterable, Mapping
+from typing import Protocol, TypeVar, runtime_checkable
 
 import torch
-from torch import Tensor
+from torch import Tensor, nn
 
-from sb3_uduc.dynamics.holdout import EarlyStopping
-from sb3_uduc.dynamics.training_data import RoundData, epoch_batches
+__all__ = [
+    "NonFiniteLossError",
+    "TrainableEnsemble",
+    "checked_gradient_step",
+    "gradient_step",
+    "round_metrics",
+    "run_epochs",
+]
 
-#: ``(x, y, w) -> per-member statistics``: one gradient step on a mini-batch.
-StepFn = Callable[[Tensor, Tensor, Tensor], dict[str, Tensor]]
+BatchT = TypeVar("BatchT")
+#: a step statistic: a ``[B]`` tensor (the neural trainer) or a float (the physics trainer)
+StatT = TypeVar("StatT", Tensor, float)
+
+
+class NonFiniteLossError(ValueError):
+    """A training step produced a non-finite loss or gradient; the step was refused (weights unchanged)."""
+
+
+@runtime_checkable
+class TrainableEnsemble(Protocol):
+    """What the shared training loop needs of an ensemble with Polyak-averaged target copies.
+
+    :class:`~sb3_uduc.dynamics.ensemble.ProbabilisticEnsemble` and the cart-pole study's
+    :class:`~sb3_uduc.control.physics_ensemble.CartpolePhysicsEnsemble` implement it.
+    """
+
+    @property
+    def ensemble_size(self) -> int:
+        """The number of members ``B``."""
+        ...
+
+    def ordered_parameters(self) -> list[nn.Parameter]:
+        """The trained parameters in a fixed order (the optimizer's and the gradient norm's)."""
+        ...
+
+    def update_target(self, rho: float) -> None:
+        """Polyak update of the target copies: ``target <- (1 - rho) target + rho online``."""
+        ...
+
+
+def gradient_step(
+    model: TrainableEnsemble, optimizer: torch.optim.Optimizer, total: Tensor, *, target_rho: float | None
+) -> None:
+    """One plain optimizer step on the scalar ``total``, then the Polyak update of the targets.
+
+    The physics trainer's step: no check and no gradient norm (its log-parameters' gradients can be large
+    enough that their float32 norm overflows while Adam's normalized step stays finite).
+
+    :param model: the ensemble whose parameters ``optimizer`` holds.
+    :param optimizer: the optimizer of ``model.ordered_parameters()``.
+    :param total: the loss to minimize (summed over members).
+    :param target_rho: Polyak rate of the target update after the step (``None``: no update).
+    """
+    optimizer.zero_grad(set_to_none=True)
+    total.backward()
+    _step_and_update_target(model, optimizer, target_rho)
+
+
+def checked_gradient_step(
+    model: TrainableEnsemble,
+    optimizer: torch.optim.Optimizer,
+    total: Tensor,
+    *,
+    target_rho: float | None,
+    max_grad_norm: float | None = None,
+    step_index: int = 0,
+    loss_name: str = "model",
+) -> Tensor:
+    """:func:`gradient_step` that refuses a non-finite loss or gradient norm and clips the gradient norm.
+
+    The neural trainer's step: a refused step leaves the weights and targets as they were.
+
+    :param model: the ensemble whose parameters ``optimizer`` holds.
+    :param optimizer: the optimizer of ``model.ordered_parameters()``.
+    :param total: the loss to minimize (summed over members).
+    :param target_rho: Polyak rate of the target update after the step (``None``: no update).
+    :param max_grad_norm: clip the global gradient norm (``None``: no clipping, the norm is still computed).
+    :param step_index: the step's number, for the error message.
+    :param loss_name: the loss's name, for the error message.
+    :return: the global gradient norm (before clipping).
+    :raises NonFiniteLossError: for a non-finite loss or gradient norm.
+    """
+    if not bool(torch.isfinite(total)):
+        raise NonFiniteLossError(
+            f"non-finite {loss_name} loss ({float(total.detach())}) at gradient step {step_index}; the step was "
+            "refused and the weights are unchanged. Check the data scale, lower lr, or reg_coef / uduc_tau."
+        )
+    optimizer.zero_grad(set_to_none=True)
+    total.backward()
+    max_norm = max_grad_norm if max_grad_norm is not None else math.inf
+    grad_norm = torch.nn.utils.clip_grad_norm_(model.ordered_parameters(), max_norm)
+    if not bool(torch.isfinite(grad_norm)):
+        optimizer.zero_grad(set_to_none=True)
+        raise NonFiniteLossError(
+            f"non-finite gradient norm ({float(grad_norm)}) at gradient step {step_index}; the step was "
+            "refused and the weights are unchanged. Lower lr or set max_grad_norm."
+        )
+    _step_and_update_target(model, optimizer, target_rho)
+    return grad_norm
+
+
+def _step_and_update_target(
+    model: TrainableEnsemble, optimizer: torch.optim.Optimizer, target_rho: float | None
+) -> None:
+    optimizer.step()
+    if target_rho is not None:
+        model.update_target(target_rho)
 
 
 def run_epochs(
-    data: RoundData,
-    step: StepFn,
-    stopper: EarlyStopping | None,
-    holdout_score: Callable[[], Tensor],
+    epoch_batches: Callable[[], Iterable[BatchT]],
+    step: Callable[[BatchT], Mapping[str, StatT]],
     *,
-    bootstrap: str,
-    batch_size: int,
-    generator: torch.Generator,
+    after_epoch: Callable[[], bool] | None = None,
     max_epochs: int | None,
-    max_steps: int | None,
-    progress: bool,
-    label: str,
-) -> tuple[int, int, dict[str, Tensor]]:
-    """Train epoch after epoch until a cap is reached or early stopping ends the round.
+    max_steps: int | None = None,
+    progress: bool = False,
+    label: str = "model",
+) -> tuple[int, int, dict[str, StatT]]:
+    """Train epoch after epoch until a cap is reached or ``after_epoch`` ends the round.
 
-    :param data: the round's data.
-    :param step: one gradient step on ``(x, y, w)``, returning per-member statistics.
-    :param stopper: early stopping on the holdout score (``None``: no holdout set, run to the caps).
-    :param holdout_score: ``[B]`` holdout scores of the current weights (called after every epoch).
-    :param bootstrap: ``"weights"``, ``"resample"`` or ``"none"``.
-    :param batch_size: rows per member per gradient step.
-    :param generator: random generator of the epoch orders.
-    :param max_epochs: cap on epochs (``None``: until early stopping).
+    :param epoch_batches: one epoch's mini-batches (called at the start of every epoch; a generator draws its
+        order when its first batch is requested).
+    :param step: one gradient step on a batch, returning statistics (``[B]`` tensors or floats).
+    :param after_epoch: called after every epoch; ``True`` ends the round (early stopping; ``None``: run to
+        the caps).
+    :param max_epochs: cap on epochs (``None``: until ``after_epoch`` ends the round).
     :param max_steps: cap on gradient steps (``None``: no cap).
     :param progress: show a rich progress bar over epochs.
     :param label: the progress bar's description, e.g. ``"model (uduc)"``.
-    :return: ``(epochs, steps, epoch_stats)`` with the last epoch's per-batch means of the step statistics.
+    :return: ``(epochs, steps, epoch_stats)`` with the last epoch's per-batch means of the step statistics
+        (summed from 0.0 in batch order, then divided by the batch count).
     """
     epoch = 0
     steps = 0
-    epoch_stats: dict[str, Tensor] = {}
+    epoch_stats: dict[str, StatT] = {}
 
     bar = None
     if progress:
@@ -67,10 +175,10 @@ def run_epochs(
                 break
             epoch_stats = {}
             n_batches = 0
-            for x, y, w in epoch_batches(data, bootstrap, batch_size, generator):
+            for batch in epoch_batches():
                 if max_steps is not None and steps >= max_steps:
                     break
-                stats = step(x, y, w)
+                stats = step(batch)
                 for k, v in stats.items():
                     epoch_stats[k] = epoch_stats.get(k, 0.0) + v
                 n_batches += 1
@@ -79,7 +187,7 @@ def run_epochs(
             epoch += 1
             if bar is not None:
                 bar.update(task_id, advance=1, description=f"{label} epoch {epoch}")
-            if stopper is not None and stopper.update(holdout_score()):
+            if after_epoch is not None and after_epoch():
                 break
     finally:
         if bar is not None:

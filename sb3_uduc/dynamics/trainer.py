@@ -17,7 +17,9 @@ Every member's total loss also carries the log-variance bound penalty; members' 
 member's gradient is independent of the ensemble size. The parts of a round live beside this module: the
 loss's construction and the mini-batch loss in :mod:`~sb3_uduc.dynamics.objective`, the data handling in
 :mod:`~sb3_uduc.dynamics.training_data`, holdout scores and early stopping in :mod:`~sb3_uduc.dynamics.holdout`,
-the epoch loop and the round's metrics in :mod:`~sb3_uduc.dynamics.epoch_loop`. The trainer takes a plain
+the gradient step, the epoch loop and the round's metrics in :mod:`~sb3_uduc.dynamics.epoch_loop` (typed against
+its :class:`~sb3_uduc.dynamics.epoch_loop.TrainableEnsemble`, and shared with the cart-pole study's physics
+trainer). The trainer takes a plain
 coefficient: Table 5's per-task values (:mod:`sb3_uduc.envs.specs.reg_coef`) are looked up by the model-based
 learner for its env.
 """
@@ -26,7 +28,8 @@ from __future__ import annotations
 
 import math
 import time
-from collections.abc import Mapping
+from collections.abc import Callable, Mapping
+from functools import partial
 from typing import Any
 
 import torch
@@ -34,20 +37,30 @@ from stable_baselines3.common.buffers import ReplayBuffer
 from torch import Tensor
 
 from sb3_uduc.dynamics.ensemble import ProbabilisticEnsemble
-from sb3_uduc.dynamics.epoch_loop import round_metrics, run_epochs
+from sb3_uduc.dynamics.epoch_loop import NonFiniteLossError, checked_gradient_step, round_metrics, run_epochs
 from sb3_uduc.dynamics.holdout import EarlyStopping, holdout_r2, holdout_scores
 from sb3_uduc.dynamics.losses import Loss
 from sb3_uduc.dynamics.normalization import ArrayOrTensor
 from sb3_uduc.dynamics.objective import build_loss, minibatch_loss
-from sb3_uduc.dynamics.training_data import buffer_transitions, checked_transitions, prepare_round
+from sb3_uduc.dynamics.training_data import (
+    RoundData,
+    buffer_transitions,
+    checked_transitions,
+    epoch_batches,
+    prepare_round,
+)
+
+__all__ = [
+    "BOOTSTRAP_MODES",
+    "HOLDOUT_METRICS",
+    "TARGET_UPDATE_MODES",
+    "EnsembleTrainer",
+    "NonFiniteLossError",
+]
 
 BOOTSTRAP_MODES: tuple[str, ...] = ("weights", "resample", "none")
 TARGET_UPDATE_MODES: tuple[str, ...] = ("step", "round")
 HOLDOUT_METRICS: tuple[str, ...] = ("mse", "nll")
-
-
-class NonFiniteLossError(ValueError):
-    """A training step produced a non-finite loss or gradient; the step was refused (weights unchanged)."""
 
 
 def _make_adam(params: list[torch.nn.Parameter], lr: float, weight_decay: float) -> torch.optim.Adam:
@@ -242,30 +255,25 @@ class EnsembleTrainer:
         """Total loss (summed over members) for inputs ``x`` ([N, in] shared or [B, N, in]), targets and weights."""
         return minibatch_loss(self.ensemble, x, y, w, loss=self.loss, generator=self.generator)
 
-    def _step(self, x: Tensor, y: Tensor, w: Tensor) -> dict[str, Tensor]:
-        total, stats = self._loss(x, y, w)
-        if not bool(torch.isfinite(total)):
-            raise NonFiniteLossError(
-                f"non-finite {self.loss.name} loss ({float(total.detach())}) at gradient step {self.num_updates}; the step was "
-                "refused and the weights are unchanged. Check the data scale, lower lr, or reg_coef / uduc_tau."
-            )
-        self.optimizer.zero_grad(set_to_none=True)
-        total.backward()
-        params = self.ensemble.ordered_parameters()
-        max_norm = self.max_grad_norm if self.max_grad_norm is not None else math.inf
-        grad_norm = torch.nn.utils.clip_grad_norm_(params, max_norm)
-        if not bool(torch.isfinite(grad_norm)):
-            self.optimizer.zero_grad(set_to_none=True)
-            raise NonFiniteLossError(
-                f"non-finite gradient norm ({float(grad_norm)}) at gradient step {self.num_updates}; the step was "
-                "refused and the weights are unchanged. Lower lr or set max_grad_norm."
-            )
-        self.optimizer.step()
+    def _step(self, batch: tuple[Tensor, Tensor, Tensor]) -> dict[str, Tensor]:
+        """One gradient step on a mini-batch ``(x, y, w)``; the Polyak update follows with ``target_update="step"``."""
+        total, stats = self._loss(*batch)
+        grad_norm = checked_gradient_step(
+            self.ensemble,
+            self.optimizer,
+            total,
+            target_rho=self.target_rho if self.target_update == "step" else None,
+            max_grad_norm=self.max_grad_norm,
+            step_index=self.num_updates,
+            loss_name=self.loss.name,
+        )
         self.num_updates += 1
-        if self.target_update == "step":
-            self.ensemble.update_target(self.target_rho)
         stats["grad_norm"] = grad_norm.detach()
         return stats
+
+    def _stop_early(self, stopper: EarlyStopping, data: RoundData) -> bool:
+        """After an epoch: update early stopping with the holdout score; ``True`` ends the round."""
+        return stopper.update(self.evaluate(data.x_hold, data.y_hold)[self.holdout_metric])
 
     # ------------------------------------------------------------------ evaluation
     def evaluate(self, x: Tensor, y: Tensor, chunk: int = 10_000) -> dict[str, Tensor]:
@@ -338,6 +346,7 @@ class EnsembleTrainer:
         )
         n_holdout = data.n_holdout
         stopper = None
+        after_epoch: Callable[[], bool] | None = None
         if n_holdout > 0:
             if self.reset_best_per_round:
                 best_score = torch.full((n_members,), math.inf, device=ens.device)
@@ -346,14 +355,11 @@ class EnsembleTrainer:
             stopper = EarlyStopping(
                 ens.ordered_parameters(), best_score, self.improvement_threshold, self.patience
             )
+            after_epoch = partial(self._stop_early, stopper, data)
         epochs, steps, epoch_stats = run_epochs(
-            data,
+            lambda: epoch_batches(data, self.bootstrap, self.batch_size, self.generator),
             self._step,
-            stopper,
-            lambda: self.evaluate(data.x_hold, data.y_hold)[self.holdout_metric],
-            bootstrap=self.bootstrap,
-            batch_size=self.batch_size,
-            generator=self.generator,
+            after_epoch=after_epoch,
             max_epochs=max_epochs,
             max_steps=max_steps,
             progress=progress,
