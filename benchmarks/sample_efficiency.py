@@ -33,11 +33,15 @@ import json
 import os
 import platform
 import subprocess
+import sys
 import time
 from pathlib import Path
 from typing import Any
 
 os.environ.setdefault("MUJOCO_GL", "egl")
+# a script run from a worktree (a frozen copy of the code for a long study) imports that copy's package, not the
+# one the editable install points to
+sys.path.insert(0, str(Path(__file__).resolve().parents[1]))
 
 import numpy as np
 import torch as th
@@ -151,9 +155,12 @@ class ModelStatsCallback(BaseCallback):
 
 
 def code_version() -> str:
-    """The git commit of the code this process runs (``unknown`` outside a checkout)."""
+    """The git commit of the code this process runs: the checkout of the imported ``sb3_uduc`` (``unknown``
+    outside a checkout)."""
+    import sb3_uduc
+
     try:
-        here = Path(__file__).resolve().parent
+        here = Path(sb3_uduc.__file__).resolve().parent
         return subprocess.run(
             ["git", "-C", str(here), "rev-parse", "--short", "HEAD"],
             capture_output=True,
