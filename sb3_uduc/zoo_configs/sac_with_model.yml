@@ -90,6 +90,10 @@ UDUC/HumanoidWalk-v0: &humanoid_paper
 #     (benchmarks/mbpo_settings.py, 10k steps, nll): real_ratio 0.2 was no better on either seed, 0.5 better on
 #     one seed of two, rollout length 1 -> 5 worse; none helped on every seed.
 #   model_train_freq 250, rollouts_per_step 400, retain_epochs 1: MBPO's and Table 4's values, kept.
+#   actor_update_interval 1, no LayerNorm, no resets: each of Table 4's actor interval 4 (alone and paying for
+#     20 critic updates per env step), LayerNorm in the critics (and the actor) and SR-SAC resets every 5k steps
+#     was screened against this entry on seeds 0-2 at 10k steps (BENCHMARKS.md, "The learner's candidates")
+#     and none improved both the median and the worst seed.
 
 UDUC/WalkerStand-v0@cpu: &walker_cpu
   <<: *walker_paper
@@ -99,7 +103,7 @@ UDUC/WalkerStand-v0@cpu: &walker_cpu
   learning_starts: 1000
   buffer_size: 100000
   policy_kwargs: "dict(net_arch=[256, 256])"
-  actor_update_interval: 1   # not yet Table 4's 4: measured first (BENCHMARKS.md, "MBPO settings")
+  actor_update_interval: 1   # not Table 4's 4: screened, no gain (see the reasons above)
   model_max_steps: 200
   model_lr: !!float 1e-3
 
