@@ -29,6 +29,7 @@ from __future__ import annotations
 
 import argparse
 import csv
+import hashlib
 import json
 import os
 import platform
@@ -183,14 +184,16 @@ def cpu_model() -> str:
     return f"{info.get('model name', '?')} (family {info.get('cpu family', '?')}, model {info.get('model', '?')})"
 
 
-def build(name: str, args: argparse.Namespace, seed: int, overrides: dict[str, Any] | None = None) -> Any:
+def build(
+    name: str, args: argparse.Namespace, seed: int, overrides: dict[str, Any] | None = None
+) -> tuple[Any, dict[str, Any]]:
     """The learner ``name`` built from the zoo entry.
 
     :param name: one of :data:`LEARNERS`
     :param args: parsed arguments
     :param seed: training seed
     :param overrides: hyperparameters that replace the entry's (``benchmarks/mbpo_settings.py``)
-    :return: an SB3 algorithm
+    :return: an SB3 algorithm and its constructor keyword arguments (``policy`` included)
     """
     if name in ("sac", "sac-utd"):
         kwargs, _ = resolve_hyperparams(args.env, None, args.variant, "sac_with_model", {})
@@ -199,12 +202,14 @@ def build(name: str, args: argparse.Namespace, seed: int, overrides: dict[str, A
         kwargs.update(overrides or {})
         if name == "sac":
             kwargs["gradient_steps"] = 1
+        settings = dict(kwargs)
         policy = kwargs.pop("policy")
-        return FastSAC(policy, make_env(args.env), seed=seed, device="cpu", **kwargs)
+        return FastSAC(policy, make_env(args.env), seed=seed, device="cpu", **kwargs), settings
     kwargs, _ = resolve_hyperparams(args.env, None, args.variant, "sac_with_model", {"model_loss": name})
     kwargs.update(overrides or {})
+    settings = dict(kwargs)
     policy = kwargs.pop("policy")
-    return SACWithModel(policy, make_env(args.env), seed=seed, device="cpu", zoo_variant=None, **kwargs)
+    return SACWithModel(policy, make_env(args.env), seed=seed, device="cpu", zoo_variant=None, **kwargs), settings
 
 
 def run_one(
@@ -219,12 +224,22 @@ def run_one(
     :param overrides: hyperparameters that replace the entry's
     :return: the run's record (one JSON line)
     """
-    model = build(name, args, seed, overrides)
+    model, settings = build(name, args, seed, overrides)
     eval_cb = SeededEvalCallback(args.env, args.eval_freq, args.eval_episodes)
     stats_cb = ModelStatsCallback()
     t0 = time.perf_counter()
     model.learn(args.steps, callback=[eval_cb, stats_cb], progress_bar=args.progress)
     wall = time.perf_counter() - t0
+    saved: dict[str, Any] = {}
+    if getattr(args, "save_models", False):  # the final policy, for the robustness study and the coefficient tuner
+        path = Path(args.out) / "models" / f"{name}-seed{seed}.zip"
+        path.parent.mkdir(parents=True, exist_ok=True)
+        model.save(path)
+        saved = {
+            "model": str(path.relative_to(args.out)),
+            "model_sha256": hashlib.sha256(path.read_bytes()).hexdigest(),
+            "class_path": f"{type(model).__module__}:{type(model).__qualname__}",
+        }
     record = {
         "learner": name,
         "seed": seed,
@@ -238,6 +253,8 @@ def run_one(
         "eval_s": round(eval_cb.eval_s, 1),
         "timings": {k: round(v, 1) for k, v in dict(getattr(model, "timings", {})).items()},
         "model_updates": stats_cb.updates,
+        "kwargs": json.loads(json.dumps(settings, default=repr)),
+        **saved,
         "load_avg": [round(x, 2) for x in os.getloadavg()],
         "host": platform.node(),
         "code": code_version(),
@@ -455,6 +472,9 @@ def main() -> None:
     p.add_argument("--eval-episodes", type=int, default=10)
     p.add_argument("--threads", type=int, default=1)
     p.add_argument("--progress", action="store_true", help="SB3's progress bar")
+    p.add_argument(
+        "--no-save-models", dest="save_models", action="store_false", help="do not keep <out>/models/*.zip"
+    )
     p.add_argument("--report", action="store_true", help="only rewrite the tables and figure")
     p.add_argument("--out", default="benchmarks/results/sample_efficiency")
     args = p.parse_args()

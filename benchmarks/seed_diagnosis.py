@@ -205,7 +205,7 @@ def run_one(name: str, seed: int, args: argparse.Namespace, console: Console) ->
     :param console: progress lines
     :return: the run's record
     """
-    model = build(name, args, seed, dict(args.overrides))
+    model, _ = build(name, args, seed, dict(args.overrides))
     eval_cb = DiagnosticEvalCallback(args.env, args.eval_freq, args.eval_episodes)
     stats_cb = ModelStatsCallback()
     t0 = time.perf_counter()

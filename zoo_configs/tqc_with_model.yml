@@ -1,1 +1,72 @@
-../sb3_uduc/zoo_configs/tqc_with_model.yml
+# TQCWithModel (MBPO on sb3-contrib's TQC; the [contrib] extra) hyperparameters, in rl_zoo3's format:
+# `python -m sb3_uduc train --algo tqc_with_model --env UDUC/WalkerStand-v0 --variant cpu` or
+# TQCWithModel("UDUC/WalkerStand-v0", zoo_variant="cpu").
+#
+# Only CPU-SIZED entries: the paper (Table 4) gives settings for SAC alone. Model options (ensemble, trainer,
+# rollouts, real_ratio) are those of the SAC CPU entries of sac_with_model.yml (see the reasons there), and so
+# are the agent's SAC-like settings (TQC is SAC with distributional critics: learning rates, initial
+# temperature and its learning rate, target entropy, Polyak rate, 10 gradient steps per env step); TQC's own:
+# 2 critics of 25 quantiles, the top 2 quantiles of each dropped (Kuznetsov et al. 2020, sb3-contrib's defaults).
+# `--algo tqc` (model-free) reads this file too, without the model options.
+
+UDUC/WalkerStand-v0@cpu: &walker_cpu
+  n_timesteps: !!float 2e4
+  policy: MlpPolicy
+  # --- TQC agent
+  learning_rate: !!float 3e-4
+  ent_coef: auto_1.0
+  ent_coef_lr: !!float 3e-3
+  target_entropy: -3.0
+  gamma: 0.99
+  tau: 0.005
+  target_update_interval: 1
+  train_freq: 1
+  gradient_steps: 10
+  batch_size: 256
+  buffer_size: 100000
+  learning_starts: 1000
+  top_quantiles_to_drop_per_net: 2
+  policy_kwargs: "dict(net_arch=[256, 256], n_critics=2, n_quantiles=25)"
+  # --- dynamics model and rollouts (sac_with_model.yml, UDUC/WalkerStand-v0@cpu)
+  model_loss: uduc
+  reg_coef: {nll: 0.0, l2: 0.1, fdiv: 0.01, uduc: 0.5}   # uduc: tuned (sac_with_model.yml, WalkerStand@cpu); l2, fdiv: Table 5
+  ensemble_size: 5
+  model_hidden: [200, 200, 200, 200]
+  model_lr: !!float 1e-3
+  model_batch_size: 256
+  model_train_freq: 250
+  model_max_steps: 200
+  rollouts_per_step: 400
+  rollout_schedule: [20, 150, 1, 1]
+  epoch_length: 1000
+  retain_epochs: 1
+  real_ratio: 0.05
+
+# Cart-pole: 100-step episodes (sac_with_model.yml, UDUC/CartpoleBalance-v0@cpu).
+UDUC/CartpoleBalance-v0@cpu:
+  <<: *walker_cpu
+  n_timesteps: !!float 5e3
+  target_entropy: -1.0
+  learning_starts: 500
+  epoch_length: 100
+  model_train_freq: 100
+  rollouts_per_step: 100
+  policy_kwargs: "dict(net_arch=[64, 64], n_critics=2, n_quantiles=25)"
+  model_hidden: [64, 64]
+  reg_coef: {nll: 0.0, l2: 0.01, fdiv: 0.001, uduc: 0.001}
+
+# Smoke-test sized entry for a non-suite env (sac_with_model.yml, Pendulum-v1).
+Pendulum-v1:
+  n_timesteps: !!float 2e3
+  policy: MlpPolicy
+  learning_starts: 200
+  batch_size: 64
+  policy_kwargs: "dict(net_arch=[64, 64])"
+  model_loss: uduc
+  reg_coef: 0.01
+  ensemble_size: 3
+  model_hidden: [64, 64]
+  model_batch_size: 64
+  model_train_freq: 100
+  rollouts_per_step: 20
+  rollout_schedule: [1, 5, 1, 3]

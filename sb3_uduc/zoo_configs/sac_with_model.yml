@@ -106,6 +106,11 @@ UDUC/WalkerStand-v0@cpu: &walker_cpu
   actor_update_interval: 1   # not Table 4's 4: screened, no gain (see the reasons above)
   model_max_steps: 200
   model_lr: !!float 1e-3
+  # uduc 0.5: the paper's protocol at our scale (`python -m sb3_uduc tune-reg`, RESULTS.md "The regularizers
+  # must act"): Table 5's 0.01 gives NLL's ensemble; 0.5 is the largest coefficient the model-level screen keeps
+  # (nominal R2 within 0.02 of NLL's, disagreement 1.29x) and its nominal return is not below MBPO's on seeds
+  # 0-2. fdiv and l2 keep Table 5 until their RL confirmation has run (Table 5's l2 0.1 collapses the model).
+  reg_coef: {nll: 0.0, l2: 0.1, fdiv: 0.01, uduc: 0.5}
 
 UDUC/WalkerWalk-v0@cpu:
   <<: *walker_cpu
