@@ -28,6 +28,7 @@ and across sessions; processes on the same folder take runs from one list (claim
 from __future__ import annotations
 
 import argparse
+import copy
 import csv
 import hashlib
 import json
@@ -202,14 +203,16 @@ def build(
         kwargs.update(overrides or {})
         if name == "sac":
             kwargs["gradient_steps"] = 1
-        settings = dict(kwargs)
+        settings = copy.deepcopy(kwargs)  # SB3 edits policy_kwargs in place
         policy = kwargs.pop("policy")
         return FastSAC(policy, make_env(args.env), seed=seed, device="cpu", **kwargs), settings
     kwargs, _ = resolve_hyperparams(args.env, None, args.variant, "sac_with_model", {"model_loss": name})
     kwargs.update(overrides or {})
-    settings = dict(kwargs)
+    settings = copy.deepcopy(kwargs)  # SB3 edits policy_kwargs in place
     policy = kwargs.pop("policy")
-    return SACWithModel(policy, make_env(args.env), seed=seed, device="cpu", zoo_variant=None, **kwargs), settings
+    return SACWithModel(
+        policy, make_env(args.env), seed=seed, device="cpu", zoo_variant=None, **kwargs
+    ), settings
 
 
 def run_one(
@@ -231,7 +234,9 @@ def run_one(
     model.learn(args.steps, callback=[eval_cb, stats_cb], progress_bar=args.progress)
     wall = time.perf_counter() - t0
     saved: dict[str, Any] = {}
-    if getattr(args, "save_models", False):  # the final policy, for the robustness study and the coefficient tuner
+    if getattr(
+        args, "save_models", False
+    ):  # the final policy, for the robustness study and the coefficient tuner
         path = Path(args.out) / "models" / f"{name}-seed{seed}.zip"
         path.parent.mkdir(parents=True, exist_ok=True)
         model.save(path)

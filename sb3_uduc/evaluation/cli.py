@@ -202,6 +202,14 @@ def build_parser() -> argparse.ArgumentParser:
     )
     run.add_argument("--ray-address", default=None, help="existing Ray cluster (default: start a local one)")
     run.add_argument("--max-cells", type=int, default=None, help="stop after N cells (resume drills)")
+    run.add_argument(
+        "--import-runs",
+        nargs="+",
+        default=(),
+        metavar="RUNS_JSONL",
+        help="sample-efficiency runs (benchmarks/sample_efficiency.py): copy the training cells they trained "
+        "already (same class, settings, env, seed, steps) instead of training them",
+    )
     run.add_argument("--no-progress", action="store_true", help="no progress bars")
     run.add_argument(
         "--list", action="store_true", help="list tasks, parameters, algorithms and presets, then exit"
@@ -487,8 +495,15 @@ def main(argv: Sequence[str] | None = None) -> int:
             max_cells=args.max_cells,
             progress=not args.no_progress,
             console=console,
+            import_runs=args.import_runs,
         )
-    except (SweepMismatchError, SweepLockedError, ModelEnvMismatchError, ImportError) as exc:
+    except (
+        SweepMismatchError,
+        SweepLockedError,
+        ModelEnvMismatchError,
+        ImportError,
+        FileNotFoundError,
+    ) as exc:
         console.print(f"[red]error:[/red] {escape(str(exc))}")
         return 2
     return _print_outcome(result, out, start, console)

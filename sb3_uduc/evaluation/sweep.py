@@ -35,7 +35,7 @@ for a GPU or a cluster) and ``tiny`` (a smoke test in seconds).
 from __future__ import annotations
 
 import time
-from collections.abc import Mapping
+from collections.abc import Mapping, Sequence
 from dataclasses import dataclass, field
 from pathlib import Path
 from typing import Any
@@ -43,6 +43,7 @@ from typing import Any
 from sb3_uduc.evaluation.atomic_files import atomic_write_bytes
 from sb3_uduc.evaluation.backends import check_backend, make_backend
 from sb3_uduc.evaluation.cell_store import CellStore
+from sb3_uduc.evaluation.imported_runs import find_run, import_train_cell, read_runs
 from sb3_uduc.evaluation.plan import USER_MODEL, SweepPlan, make_plan, sweep_fingerprint
 from sb3_uduc.evaluation.report import Report, compute_report, write_report
 from sb3_uduc.evaluation.report_context import context_from_plan
@@ -142,6 +143,7 @@ def run_sweep(
     max_cells: int | None = None,
     progress: bool = True,
     console: Any = None,
+    import_runs: Sequence[str | Path] = (),
 ) -> SweepResult:
     """Run (or resume) a sweep into ``out``.
 
@@ -153,6 +155,9 @@ def run_sweep(
     :param max_cells: stop after this many cells have finished in this call (resume drills, tests)
     :param progress: show a rich progress display
     :param console: a :class:`rich.console.Console` (default: a new one)
+    :param import_runs: ``runs.jsonl`` files of the sample-efficiency benchmark: a training cell that one of
+        their runs trained already (same class, settings, env, seed, steps) is copied from it instead of
+        trained (:mod:`~sb3_uduc.evaluation.imported_runs`; not part of the fingerprint: the cell is the same)
     :return: what happened; the tables are also in ``out``; ``out/sweep.json`` records the settings and the
         effective hyperparameters of every algorithm
     :raises sb3_uduc.evaluation.saved_models.ModelEnvMismatchError: a user model (``model_path``) whose spaces
@@ -168,13 +173,16 @@ def run_sweep(
     out = Path(out).resolve()
     check_backend(backend)  # every input error before the results folder exists
     plan = make_plan(config)
+    runs = read_runs(import_runs) if import_runs else []
     if config.model_path:  # once, up front (not once per evaluation cell)
         check_model_env(config.model_path, plan.nominal_env_id)
     out.mkdir(parents=True, exist_ok=True)
     with folder_lock(out):
         for stale in out.glob("models/.*.tmp"):  # a model write cut by a kill
             stale.unlink()
-        return _run_locked(plan, out, backend, workers, ray_address, max_cells, progress, console, start)
+        return _run_locked(
+            plan, out, backend, workers, ray_address, max_cells, progress, console, start, runs
+        )
 
 
 def _run_locked(
@@ -187,6 +195,7 @@ def _run_locked(
     progress: bool,
     console: Any,
     start: float,
+    runs: Sequence[Mapping[str, Any]] = (),
 ) -> SweepResult:
     """The body of :func:`run_sweep` once ``out`` is locked: run the missing cells, then write the report."""
     from rich.markup import escape
@@ -197,6 +206,15 @@ def _run_locked(
             f"[yellow]{escape(str(out / 'cells.jsonl'))}: dropped a torn last line (interrupted write)[/yellow]"
         )
     check_folder(out, plan, store)
+    for key in [k for k in plan.train if k not in store and runs]:
+        run = find_run(runs, plan.train[key])
+        if run is not None:
+            payload = {**plan.train[key], "model_path": str(out / plan.train[key]["model_relpath"])}
+            row = import_train_cell(payload, run)
+            store.append(row)
+            console.print(
+                f"imported {key} from {escape(run['runs_file'])} (trained by code {run.get('code')})"
+            )
 
     todo_train = [k for k in plan.train if k not in store]
     todo_eval = [k for k in plan.evals if k not in store]

@@ -171,12 +171,20 @@ def rl_cells(path: str | Path) -> dict[tuple[str, int], dict[str, Any]]:
 
 
 def _train_cell(
-    setting: LossSetting, env_id: str, seed: int, timesteps: int, episodes: int, variant: str, models: Path
+    setting: LossSetting,
+    env_id: str,
+    seed: int,
+    timesteps: int,
+    episodes: int,
+    variant: str,
+    models: Path,
+    runs: Sequence[Mapping[str, Any]] = (),
 ) -> dict[str, Any]:
     from sb3_uduc.evaluation.algorithm_hyperparams import resolve_hyperparams
     from sb3_uduc.evaluation.algorithms import get_algorithm
     from sb3_uduc.evaluation.cells import run_train_cell
     from sb3_uduc.evaluation.episodes import nominal_seed
+    from sb3_uduc.evaluation.imported_runs import find_run, import_train_cell
 
     overrides: dict[str, Any] = {}
     if setting.loss != "nll":
@@ -187,20 +195,20 @@ def _train_cell(
         overrides["trainer_kwargs"] = {"nll_reduction": setting.nll_reduction}
     kwargs, _ = resolve_hyperparams(setting.loss, env_id, variant, overrides)
     name = f"{setting.key.replace(':', '_')}-seed{seed}.zip"
-    row = run_train_cell(
-        {
-            "algo": setting.loss,
-            "seed": int(seed),
-            "env_id": env_id,
-            "class_path": get_algorithm(setting.loss).class_path,
-            "kwargs": kwargs,
-            "timesteps": int(timesteps),
-            "model_path": str((models / name).resolve()),
-            "model_relpath": f"models/{name}",
-            "nominal_episodes": int(episodes),
-            "nominal_seed": nominal_seed(0, int(seed)),
-        }
-    )
+    payload = {
+        "algo": setting.loss,
+        "seed": int(seed),
+        "env_id": env_id,
+        "class_path": get_algorithm(setting.loss).class_path,
+        "kwargs": kwargs,
+        "timesteps": int(timesteps),
+        "model_path": str((models / name).resolve()),
+        "model_relpath": f"models/{name}",
+        "nominal_episodes": int(episodes),
+        "nominal_seed": nominal_seed(0, int(seed)),
+    }
+    run = find_run(runs, payload) if runs else None
+    row = run_train_cell(payload) if run is None else import_train_cell(payload, run)
     return {"setting": setting.key, "nominal_median": float(np.median(row["nominal_rewards"])), **row}
 
 
@@ -216,6 +224,7 @@ def confirm(
     on_cell: Callable[[dict[str, Any]], None] | None = None,
     train_cell: Callable[..., dict[str, Any]] | None = None,
     poll_s: float = 30.0,
+    import_runs: Sequence[str | Path] = (),
 ) -> tuple[list[RLResult], LossSetting | None]:
     """Train the candidates (largest coefficient first) and MBPO on matched seeds until one is accepted.
 
@@ -233,6 +242,9 @@ def confirm(
     :param on_cell: called with each new cell's row
     :param train_cell: the training function (tests pass a cheap one); default: a real training run
     :param poll_s: how often to look whether cells that other processes run have finished
+    :param import_runs: ``runs.jsonl`` files of the sample-efficiency benchmark: a cell one of their runs
+        trained already (same settings, seed, steps) is copied from it and evaluated, not trained again
+        (:mod:`~sb3_uduc.evaluation.imported_runs`; only with the default ``train_cell``)
     :return: ``(one result per candidate tried, the chosen setting or None)``
     """
     from sb3_uduc.evaluation.paired import bootstrap_mean_ci
@@ -243,7 +255,13 @@ def confirm(
     models = out / "models"
     models.mkdir(parents=True, exist_ok=True)
     path = out / "rl_cells.jsonl"
-    train = train_cell or _train_cell
+    if train_cell is None:
+        from functools import partial
+
+        from sb3_uduc.evaluation.imported_runs import read_runs
+
+        train_cell = partial(_train_cell, runs=read_runs(import_runs)) if import_runs else _train_cell
+    train = train_cell
     host = host_record()
 
     def run(setting: LossSetting, seed: int) -> None:

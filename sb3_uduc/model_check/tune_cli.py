@@ -43,6 +43,14 @@ def build_parser() -> argparse.ArgumentParser:
         "--rl-steps", type=int, default=None, help="env steps per RL run (default: the zoo entry's)"
     )
     p.add_argument("--rl-episodes", type=int, default=10, help="deterministic nominal episodes per RL run")
+    p.add_argument(
+        "--import-runs",
+        nargs="+",
+        default=(),
+        metavar="RUNS_JSONL",
+        help="sample-efficiency runs (benchmarks/sample_efficiency.py): an RL cell one of them trained already "
+        "(same settings, seed, steps) is copied and evaluated instead of trained",
+    )
     return p
 
 
@@ -118,6 +126,7 @@ def main(argv: Sequence[str] | None = None) -> int:
             timesteps=steps,
             episodes=args.rl_episodes,
             variant=args.variant,
+            import_runs=args.import_runs,
             on_cell=lambda r: console.print(
                 f"RL cell {r['setting']} seed {r['seed']}: nominal {r['nominal_median']:.0f}"
             ),
@@ -147,6 +156,7 @@ _TUNER_FLAGS = {
     "--rl-seeds": 1,
     "--rl-steps": 1,
     "--rl-episodes": 1,
+    "--import-runs": "+",
 }
 
 

@@ -1,0 +1,191 @@
+"""Training cells taken from the finished runs of another study instead of training them again.
+
+A policy trained with the same class, settings, env, seed and number of env steps is the same policy: how a
+run is evaluated on the way (its curve's episodes and seeds) does not touch the training's random state
+(``tests/test_imported_runs.py`` trains both ways and compares the weights). So the robustness sweep
+(``--import-runs``) and the coefficient tuner's RL confirmation (``tune-reg --import-runs``) reuse the runs of
+the sample-efficiency benchmark (``benchmarks/sample_efficiency.py``, which keeps each run's final model and
+settings) where their fingerprint matches, and evaluate the copied model with their own protocol.
+
+A run matches a planned training cell when its env, seed and env steps are the cell's, its class is the
+cell's class and its constructor settings have the cell's :func:`settings_fingerprint`.
+"""
+
+from __future__ import annotations
+
+import hashlib
+import importlib
+import json
+import shutil
+from collections.abc import Iterable, Mapping, Sequence
+from pathlib import Path
+from typing import Any
+
+__all__ = ["find_run", "import_train_cell", "read_runs", "settings_fingerprint"]
+
+
+def settings_fingerprint(kwargs: Mapping[str, Any]) -> str:
+    """The constructor settings in a canonical JSON form (what must be equal for two trainings to be one).
+
+    Two spellings of one setting are made one: a model-based learner's model options that are not given take
+    their defaults (:class:`~sb3_uduc.hyperparams.model_options.ModelOptions`), a ``reg_coef`` mapping becomes
+    the coefficient of the learner's ``model_loss`` (the one it trains with); and SB3 writes ``use_sde`` into
+    ``policy_kwargs`` when it builds a SAC (in place, so a run that recorded its settings after building has
+    it): it is filled in from the settings' own ``use_sde`` on both sides.
+
+    :param kwargs: constructor keyword arguments (``policy`` included)
+    :return: a JSON string with sorted keys
+    """
+    from dataclasses import MISSING, fields
+
+    from sb3_uduc.hyperparams.model_options import ModelOptions
+
+    data = json.loads(json.dumps(dict(kwargs), default=repr))
+    if "model_loss" in data:
+        for f in fields(ModelOptions):
+            if f.name not in data and f.default is not MISSING:
+                data[f.name] = json.loads(json.dumps(f.default))
+        if isinstance(data.get("reg_coef"), dict):
+            data["reg_coef"] = data["reg_coef"].get(data["model_loss"])
+        if isinstance(data.get("reg_coef"), int):
+            data["reg_coef"] = float(data["reg_coef"])
+    policy_kwargs = data.get("policy_kwargs")
+    if isinstance(policy_kwargs, dict):
+        policy_kwargs.setdefault("use_sde", bool(data.get("use_sde", False)))
+    return json.dumps(data, sort_keys=True)
+
+
+def _resolve(class_path: str) -> Any:
+    module, _, name = class_path.partition(":")
+    obj: Any = importlib.import_module(module)
+    for part in name.split("."):
+        obj = getattr(obj, part)
+    return obj
+
+
+def read_runs(paths: Iterable[str | Path]) -> list[dict[str, Any]]:
+    """The finished runs with a saved model in the given ``runs.jsonl`` files.
+
+    :param paths: JSONL files of ``benchmarks/sample_efficiency.py`` (or folders holding one)
+    :return: the runs, each with ``model_file`` (absolute path of its zip) and ``runs_file``
+    :raises FileNotFoundError: a path that does not exist
+    """
+    runs: list[dict[str, Any]] = []
+    for given in paths:
+        path = Path(given)
+        if path.is_dir():
+            path = path / "runs.jsonl"
+        if not path.exists():
+            raise FileNotFoundError(f"no runs file at {path} (expected a sample-efficiency runs.jsonl)")
+        for line in path.read_text(encoding="utf-8").splitlines():
+            if not line.strip():
+                continue
+            row = json.loads(line)
+            if not row.get("model") or "kwargs" not in row:
+                continue  # a run from before the benchmark kept its model
+            model_file = (path.parent / row["model"]).resolve()
+            if model_file.exists():
+                runs.append({**row, "model_file": str(model_file), "runs_file": str(path.resolve())})
+    return runs
+
+
+def find_run(runs: Sequence[Mapping[str, Any]], payload: Mapping[str, Any]) -> dict[str, Any] | None:
+    """The run that trained exactly what a training cell would train, if any.
+
+    :param runs: :func:`read_runs`
+    :param payload: a training cell's payload (``class_path``, ``kwargs``, ``env_id``, ``seed``, ``timesteps``)
+    :return: the matching run (the last one when several match) or ``None``
+    """
+    if payload.get("randomize"):
+        return None  # the runs train on the nominal task only
+    want = settings_fingerprint(payload["kwargs"])
+    cls = _resolve(str(payload["class_path"]))
+    found = None
+    for run in runs:
+        if (
+            run.get("env") == payload["env_id"]
+            and int(run.get("seed", -1)) == int(payload["seed"])
+            and int(run.get("steps", -1)) == int(payload["timesteps"])
+            and _resolve(str(run["class_path"])) is cls
+            and settings_fingerprint(run["kwargs"]) == want
+        ):
+            found = dict(run)
+    return found
+
+
+def import_train_cell(payload: Mapping[str, Any], run: Mapping[str, Any]) -> dict[str, Any]:
+    """Copy a matching run's model to the cell's ``model_path`` and build the cell's training row.
+
+    The nominal return (when the payload asks for ``nominal_episodes``) is evaluated here with the cell's own
+    seeds; the run's curve becomes the row's ``train_curve`` (its episodes start from the run's seeds).
+
+    :param payload: the training cell's payload (as for :func:`~sb3_uduc.evaluation.cells.run_train_cell`)
+    :param run: :func:`find_run`'s match
+    :return: the training row, with ``imported_from`` naming the run (file, code version, host CPU)
+    :raises ValueError: the run's model file is not the one it recorded (its SHA-256 differs)
+    """
+    import time
+
+    from sb3_uduc.evaluation.cells import init_worker, package_versions
+    from sb3_uduc.evaluation.episodes import evaluate_episodes, make_eval_env
+    from sb3_uduc.evaluation.saved_models import load_model
+
+    init_worker()
+    start = time.perf_counter()
+    data = Path(run["model_file"]).read_bytes()
+    sha = hashlib.sha256(data).hexdigest()
+    if run.get("model_sha256") and sha != run["model_sha256"]:
+        raise ValueError(
+            f"{run['model_file']}: SHA-256 {sha[:12]} is not the run's recorded {run['model_sha256'][:12]}"
+        )
+    target = Path(payload["model_path"])
+    target.parent.mkdir(parents=True, exist_ok=True)
+    tmp = target.with_name(f".{target.name}.tmp")
+    shutil.copyfile(run["model_file"], tmp)
+    tmp.replace(target)
+    nominal: dict[str, Any] = {}
+    if int(payload.get("nominal_episodes", 0)) > 0:
+        model = load_model(str(payload["class_path"]), target)
+        env = make_eval_env(str(payload["env_id"]))
+        rewards, lengths = evaluate_episodes(
+            model, env, int(payload["nominal_episodes"]), int(payload["nominal_seed"])
+        )
+        env.close()
+        nominal = {
+            "nominal_rewards": rewards,
+            "nominal_lengths": lengths,
+            "nominal_seed": int(payload["nominal_seed"]),
+        }
+    row: dict[str, Any] = {
+        "kind": "train",
+        "algo": payload["algo"],
+        "seed": int(payload["seed"]),
+        "env_id": payload["env_id"],
+        "class_path": payload["class_path"],
+        "kwargs": payload["kwargs"],
+        "timesteps": int(payload["timesteps"]),
+        "model": payload["model_relpath"],
+        "model_sha256": sha,
+        **nominal,
+        "wall_s": float(run.get("wall_s", 0.0)),
+        "eval_s": round(time.perf_counter() - start, 3),
+        "versions": package_versions(),
+        "imported_from": {
+            "runs_file": run["runs_file"],
+            "learner": run.get("learner"),
+            "code": run.get("code"),
+            "cpu": run.get("cpu"),
+            "finished": run.get("finished"),
+        },
+    }
+    if run.get("timesteps") and run.get("returns"):
+        row["train_curve"] = {
+            "freq": int(run["timesteps"][0]),
+            "episodes": len(run["returns"][0]),
+            "seed": None,
+            "seed_base": 10_000,  # benchmarks/sample_efficiency.py: episode i reset with seed 10_000 + i
+            "timesteps": [int(t) for t in run["timesteps"]],
+            "rewards": [[float(x) for x in r] for r in run["returns"]],
+            "eval_s": float(run.get("eval_s", 0.0)),
+        }
+    return row

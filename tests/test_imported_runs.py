@@ -1,0 +1,211 @@
+"""Training cells copied from the sample-efficiency benchmark's runs (sweep ``--import-runs``, tune-reg)."""
+
+from __future__ import annotations
+
+import hashlib
+import importlib.util
+import json
+import shutil
+from pathlib import Path
+
+import pytest
+import torch as th
+
+from sb3_uduc.evaluation.algorithm_hyperparams import resolve_hyperparams
+from sb3_uduc.evaluation.cell_store import CellStore
+from sb3_uduc.evaluation.cells import run_train_cell
+from sb3_uduc.evaluation.imported_runs import find_run, read_runs, settings_fingerprint
+from sb3_uduc.evaluation.plan import make_plan
+from sb3_uduc.evaluation.saved_models import load_model
+from sb3_uduc.evaluation.sweep import run_sweep
+from sb3_uduc.evaluation.sweep_config import make_config
+from sb3_uduc.train.settings import resolve_hyperparams as resolve_train
+
+ROOT = Path(__file__).resolve().parents[1]
+TINY_MB = {
+    "learning_starts": 100,
+    "batch_size": 32,
+    "policy_kwargs": {"net_arch": [16, 16]},
+    "model_hidden": [16, 16],
+    "ensemble_size": 2,
+    "model_train_freq": 100,
+    "rollouts_per_step": 10,
+}
+
+
+def _cfg(**kw):
+    return make_config(
+        "tiny",
+        algos=("uduc",),
+        seeds=(0,),
+        params=("pole_length",),
+        zoo_variant="cpu",
+        timesteps=300,
+        hyperparams=TINY_MB,
+        **kw,
+    )
+
+
+def _state(model) -> dict[str, th.Tensor]:
+    """Every learned tensor of a model-based learner: policy and dynamics ensemble."""
+    out = {f"policy.{k}": v for k, v in model.policy.state_dict().items()}
+    out.update({f"ensemble.{k}": v for k, v in model.ensemble.state_dict().items()})
+    return out
+
+
+@pytest.fixture(scope="module")
+def trained(tmp_path_factory):
+    """The tiny model-based sweep, trained: its folder and its training row."""
+    out = tmp_path_factory.mktemp("trained")
+    result = run_sweep(_cfg(), out, backend="serial", progress=False)
+    assert result.complete, result.failed
+    store = CellStore(out / "cells.jsonl")
+    (row,) = list(store.of_kind("train"))
+    return out, row
+
+
+def _write_runs(folder: Path, train_folder: Path, row: dict, **changes) -> Path:
+    """A runs.jsonl as benchmarks/sample_efficiency.py writes it, for the sweep's trained model."""
+    (folder / "models").mkdir(parents=True, exist_ok=True)
+    shutil.copy(train_folder / row["model"], folder / "models" / "uduc-seed0.zip")
+    data = (folder / "models" / "uduc-seed0.zip").read_bytes()
+    kwargs = dict(row["kwargs"])
+    assert isinstance(kwargs["reg_coef"], dict)  # the zoo's mapping
+    kwargs["reg_coef"] = kwargs["reg_coef"]["uduc"]  # the same setting, spelled as the learner uses it
+    run = {
+        "learner": "uduc",
+        "seed": row["seed"],
+        "env": row["env_id"],
+        "steps": row["timesteps"],
+        "timesteps": [150, 300],
+        "returns": [[10.0, 12.0], [20.0, 22.0]],
+        "wall_s": 12.5,
+        "kwargs": kwargs,
+        "model": "models/uduc-seed0.zip",
+        "model_sha256": hashlib.sha256(data).hexdigest(),
+        "class_path": "sb3_uduc.learners.sac:SACWithModel",
+        "code": "abc1234",
+        "cpu": "test",
+    }
+    run.update(changes)
+    path = folder / "runs.jsonl"
+    path.write_text(json.dumps(run) + "\n")
+    return path
+
+
+def test_training_does_not_depend_on_how_it_is_evaluated(tmp_path):
+    # the claim the import rests on: a curve evaluated on the way (any episodes, any seeds) or none at all
+    # leaves every learned weight as it is
+    payload = dict(next(iter(make_plan(_cfg()).train.values())))
+    models = []
+    for i, (freq, seed) in enumerate([(0, 0), (100, 7), (150, 123)]):
+        p = {**payload, "train_eval_freq": freq, "train_eval_episodes": 2, "train_eval_seed": seed}
+        p.update(model_path=str(tmp_path / f"m{i}.zip"), model_relpath=f"m{i}.zip", nominal_episodes=0)
+        run_train_cell(p)
+        models.append(_state(load_model(payload["class_path"], tmp_path / f"m{i}.zip")))
+    for other in models[1:]:
+        assert other.keys() == models[0].keys()
+        for k in models[0]:
+            assert th.equal(other[k], models[0][k]), k
+
+
+def test_fingerprint_makes_one_setting_of_two_spellings():
+    env = "UDUC/WalkerStand-v0"
+    sweep, _ = resolve_hyperparams("uduc", env, "cpu")
+    bench, _ = resolve_train(env, None, "cpu", "sac_with_model", {"model_loss": "uduc"})
+    assert isinstance(bench["reg_coef"], dict)  # the zoo's mapping, as the benchmark records it
+    assert settings_fingerprint(sweep) == settings_fingerprint(bench)
+    coef = bench["reg_coef"]["uduc"]
+    tuner, _ = resolve_hyperparams("uduc", env, "cpu", {"reg_coef": coef, "uduc_tau": 1.0})
+    assert settings_fingerprint(tuner) == settings_fingerprint(bench)
+    other, _ = resolve_hyperparams("uduc", env, "cpu", {"reg_coef": coef * 2})
+    assert settings_fingerprint(other) != settings_fingerprint(bench)
+    tau, _ = resolve_hyperparams("uduc", env, "cpu", {"uduc_tau": 2.0})
+    assert settings_fingerprint(tau) != settings_fingerprint(bench)
+    nll, _ = resolve_hyperparams("nll", env, "cpu")
+    assert settings_fingerprint(nll) != settings_fingerprint(bench)
+    # SB3 writes use_sde into policy_kwargs when it builds a SAC
+    sac, _ = resolve_hyperparams("sac", env, "cpu")
+    built = {**sac, "policy_kwargs": {**sac["policy_kwargs"], "use_sde": False}}
+    assert settings_fingerprint(built) == settings_fingerprint(sac)
+
+
+@pytest.mark.skipif(
+    importlib.util.find_spec("sb3_uduc.sac_with_model") is None, reason="SACWithModel not available"
+)
+def test_benchmark_records_what_the_sweep_plans(tmp_path):
+    spec = importlib.util.spec_from_file_location(
+        "sample_efficiency", ROOT / "benchmarks" / "sample_efficiency.py"
+    )
+    se = importlib.util.module_from_spec(spec)
+    spec.loader.exec_module(se)
+    import argparse
+
+    args = argparse.Namespace(env="UDUC/WalkerStand-v0", variant="cpu")
+    for learner in ("nll", "uduc", "sac"):
+        model, settings = se.build(learner, args, seed=0)
+        planned, _ = resolve_hyperparams(learner, args.env, "cpu")
+        assert settings_fingerprint(settings) == settings_fingerprint(planned), learner
+        model.env.close()
+
+
+def test_find_run_matches_only_the_same_training(tmp_path, trained):
+    folder, row = trained
+    payload = dict(next(iter(make_plan(_cfg()).train.values())))
+    path = _write_runs(tmp_path / "ok", folder, row)
+    assert find_run(read_runs([path]), payload) is not None
+    assert find_run(read_runs([path.parent]), payload) is not None  # a folder holding runs.jsonl
+    for change in ({"seed": 1}, {"steps": 400}, {"env": "UDUC/CartpoleBalance-pole_length1-v0"}):
+        bad = _write_runs(tmp_path / str(change).replace(" ", ""), folder, row, **change)
+        assert find_run(read_runs([bad]), payload) is None, change
+    other = dict(row, kwargs={**row["kwargs"], "reg_coef": {"uduc": 0.123}})
+    assert find_run(read_runs([_write_runs(tmp_path / "coef", folder, other)]), payload) is None
+    assert (
+        find_run(read_runs([path]), {**payload, "class_path": "sb3_uduc.fast_sac.fast_sac:FastSAC"}) is None
+    )
+    assert find_run(read_runs([path]), {**payload, "randomize": {"x": [0, 1, "uniform"]}}) is None
+    with pytest.raises(FileNotFoundError, match=r"runs\.jsonl"):
+        read_runs([tmp_path / "nowhere"])
+
+
+def test_sweep_copies_a_matching_run_and_evaluates_it_the_same(tmp_path, trained):
+    folder, row = trained
+    runs = _write_runs(tmp_path / "bench", folder, row)
+    out = tmp_path / "sweep"
+    result = run_sweep(_cfg(), out, backend="serial", progress=False, import_runs=[runs])
+    assert result.complete, result.failed
+    store = CellStore(out / "cells.jsonl")
+    (imported,) = list(store.of_kind("train"))
+    assert imported["imported_from"]["code"] == "abc1234"
+    assert imported["model_sha256"] == row["model_sha256"]
+    assert (out / imported["model"]).read_bytes() == (folder / row["model"]).read_bytes()
+    assert imported["nominal_rewards"] == row["nominal_rewards"]  # the sweep's own seeds, the same policy
+    assert imported["train_curve"]["rewards"] == [[10.0, 12.0], [20.0, 22.0]]
+    first = {
+        (r["param"], r["value"]): r["episode_rewards"] for r in CellStore(folder / "cells.jsonl").of_kind("eval")
+    }
+    again = {(r["param"], r["value"]): r["episode_rewards"] for r in store.of_kind("eval")}
+    assert again == first
+
+
+def test_sweep_refuses_a_model_file_that_is_not_the_run_s(tmp_path, trained):
+    folder, row = trained
+    runs = _write_runs(tmp_path / "bench", folder, row, model_sha256="0" * 64)
+    with pytest.raises(ValueError, match="SHA-256"):
+        run_sweep(_cfg(), tmp_path / "sweep", backend="serial", progress=False, import_runs=[runs])
+
+
+def test_tune_reg_cell_is_imported_not_trained(tmp_path, trained):
+    from sb3_uduc.model_check.check import LossSetting
+    from sb3_uduc.model_check.tune import _train_cell
+
+    folder, row = trained
+    env = row["env_id"]
+    setting = LossSetting("uduc", 0.5, 1.0)
+    # a run recorded with exactly the settings the tuner resolves for uduc:0.5 on the CPU entry
+    kwargs, steps = resolve_hyperparams("uduc", env, "cpu", {"reg_coef": 0.5})
+    runs = read_runs([_write_runs(tmp_path / "bench", folder, row, kwargs=kwargs, steps=steps)])
+    cell = _train_cell(setting, env, 0, steps, 2, "cpu", tmp_path / "models", runs=runs)
+    assert cell["imported_from"]["code"] == "abc1234"
+    assert cell["setting"] == "uduc:0.5" and len(cell["nominal_rewards"]) == 2
+    assert (tmp_path / "models" / "uduc_0.5-seed0.zip").read_bytes() == (folder / row["model"]).read_bytes()
