@@ -359,6 +359,7 @@ def report(out: Path, console: Console) -> None:
             "q75": np.percentile(per_seed, 75, axis=0).round(1).tolist(),
             "wall_min": [round(r["wall_s"] / 60, 1) for r in group],
             "timings_s": [r["timings"] for r in group],
+            "final": final_scores(group),
         }
     (out / "summary.json").write_text(json.dumps(summary, indent=2))
     (out / "table.md").write_text(markdown_table(summary, runs))
@@ -381,6 +382,31 @@ def report(out: Path, console: Console) -> None:
         table.add_row(str(t), *cells)
     table.add_row("wall min", *(", ".join(f"{w:.0f}" for w in summary[n]["wall_min"]) for n in learners))
     console.print(table)
+
+
+#: The pre-registered 20k reading (BENCHMARKS.md, "The 20k rule"): a run's score is the mean over its last
+#: evaluations (16k, 18k, 20k at the default schedule) of the mean return over episodes; a learner's figures are
+#: the median and the worst score over its seeds.
+FINAL_EVALS = 3
+
+
+def final_scores(group: list[dict[str, Any]]) -> dict[str, Any]:
+    """The 20k reading of one learner's runs.
+
+    :param group: the learner's finished runs
+    :return: ``{"timesteps": the evaluations averaged, "per_seed": {seed: score}, "median", "worst"}``
+    """
+    per_seed = {
+        int(r["seed"]): round(float(np.mean([np.mean(x) for x in r["returns"][-FINAL_EVALS:]])), 1)
+        for r in group
+    }
+    scores = list(per_seed.values())
+    return {
+        "timesteps": group[0]["timesteps"][-FINAL_EVALS:],
+        "per_seed": dict(sorted(per_seed.items())),
+        "median": round(float(np.median(scores)), 1),
+        "worst": round(float(np.min(scores)), 1),
+    }
 
 
 def markdown_table(summary: dict[str, Any], runs: list[dict[str, Any]]) -> str:
@@ -422,6 +448,21 @@ def markdown_table(summary: dict[str, Any], runs: list[dict[str, Any]]) -> str:
             splits.append("")
     lines.append("| wall min per seed | " + " | ".join(walls) + " |")
     lines.append("| median split, min | " + " | ".join(splits) + " |")
+    seeds = sorted({s for n in learners for s in summary[n]["final"]["per_seed"]})
+    window = "/".join(f"{t // 1000}k" for t in summary[learners[0]]["final"]["timesteps"])
+    lines += [
+        "",
+        f"Per-seed score (mean of the evaluations at {window}, each the mean over episodes), median and worst seed:",
+        "",
+        "| learner | " + " | ".join(f"seed {s}" for s in seeds) + " | median | worst |",
+        "|" + " --- |" * (len(seeds) + 3),
+    ]
+    for n in learners:
+        f = summary[n]["final"]
+        cells = [f"{f['per_seed'][s]:.0f}" if s in f["per_seed"] else "" for s in seeds]
+        lines.append(
+            f"| {LABELS.get(n, n)} | " + " | ".join(cells) + f" | {f['median']:.0f} | {f['worst']:.0f} |"
+        )
     return "\n".join(lines) + "\n"
 
 
