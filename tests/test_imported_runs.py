@@ -176,11 +176,12 @@ def test_sweep_copies_a_matching_run_and_evaluates_it_the_same(tmp_path, trained
     assert result.complete, result.failed
     store = CellStore(out / "cells.jsonl")
     (imported,) = list(store.of_kind("train"))
-    assert imported["imported_from"]["code"] == "abc1234"
+    assert imported["imported_from"]["code"] == imported["code"] == "abc1234"  # the training's code
     assert imported["model_sha256"] == row["model_sha256"]
     assert (out / imported["model"]).read_bytes() == (folder / row["model"]).read_bytes()
     assert imported["nominal_rewards"] == row["nominal_rewards"]  # the sweep's own seeds, the same policy
     assert imported["train_curve"]["rewards"] == [[10.0, 12.0], [20.0, 22.0]]
+    assert all(r["code"] and r["cpu"] for r in store.of_kind("eval"))  # the evaluating code and host
     first = {
         (r["param"], r["value"]): r["episode_rewards"] for r in CellStore(folder / "cells.jsonl").of_kind("eval")
     }

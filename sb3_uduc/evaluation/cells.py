@@ -37,6 +37,7 @@ from sb3_uduc.evaluation.episodes import (
     make_eval_env,
     make_train_env,
 )
+from sb3_uduc.evaluation.host import VERSIONED_PACKAGES, code_version, cpu_model, package_versions
 
 __all__ = [
     "VERSIONED_PACKAGES",
@@ -86,38 +87,6 @@ def init_worker(watch_parent: bool = False) -> None:
     register_envs()  # the UDUC/... IDs (idempotent: importing the package registered them already)
 
     _WORKER_READY = True
-
-
-#: Packages whose version can change a cell's numbers (physics, learner, numerics), recorded in training rows.
-VERSIONED_PACKAGES: tuple[str, ...] = (
-    "sb3-uduc",
-    "mujoco",
-    "dm-control",
-    "torch",
-    "stable-baselines3",
-    "gymnasium",
-    "shimmy",
-    "numpy",
-)
-
-
-def package_versions() -> dict[str, str | None]:
-    """The installed versions of :data:`VERSIONED_PACKAGES` (``None`` for one that is not installed).
-
-    Training rows record them (``versions``): cells of one study computed in several sessions may run on
-    different installs, and a MuJoCo or torch upgrade can change the numbers.
-
-    :return: package name -> version
-    """
-    from importlib import metadata
-
-    out: dict[str, str | None] = {}
-    for name in VERSIONED_PACKAGES:
-        try:
-            out[name] = metadata.version(name)
-        except metadata.PackageNotFoundError:
-            out[name] = None
-    return out
 
 
 def run_train_cell(payload: Mapping[str, Any]) -> dict[str, Any]:
@@ -196,6 +165,8 @@ def run_train_cell(payload: Mapping[str, Any]) -> dict[str, Any]:
         "wall_s": round(time.perf_counter() - start, 3),
         "eval_s": round(eval_s, 3),
         "versions": package_versions(),
+        "code": code_version(),
+        "cpu": cpu_model(),
     }
     if curve is not None:
         row["train_curve"] = curve.record()
@@ -252,6 +223,8 @@ def run_eval_cell(payload: Mapping[str, Any], model_bytes: bytes | None = None) 
         "episode_rewards": rewards,
         "episode_lengths": lengths,
         "wall_s": round(time.perf_counter() - start, 3),
+        "code": code_version(),
+        "cpu": cpu_model(),
     }
 
 

@@ -170,6 +170,8 @@ def import_train_cell(payload: Mapping[str, Any], run: Mapping[str, Any]) -> dic
         "wall_s": float(run.get("wall_s", 0.0)),
         "eval_s": round(time.perf_counter() - start, 3),
         "versions": package_versions(),
+        "code": run.get("code"),  # the training's, as in a trained cell's row
+        "cpu": run.get("cpu"),
         "imported_from": {
             "runs_file": run["runs_file"],
             "learner": run.get("learner"),

@@ -12,8 +12,6 @@ from __future__ import annotations
 
 import json
 import os
-import platform
-import subprocess
 import time
 from collections.abc import Callable, Iterable, Mapping, Sequence
 from dataclasses import asdict, dataclass, field
@@ -26,6 +24,7 @@ from sb3_uduc.dynamics.ensemble import ProbabilisticEnsemble
 from sb3_uduc.dynamics.losses import LOSS_NAMES, Loss
 from sb3_uduc.dynamics.objective import build_loss, split_loss_options
 from sb3_uduc.dynamics.trainer import EnsembleTrainer, NonFiniteLossError
+from sb3_uduc.evaluation.host import host_record
 from sb3_uduc.model_check.data import Transitions
 from sb3_uduc.model_check.metrics import ensemble_metrics
 
@@ -180,39 +179,6 @@ class FitSettings:
             values["steps_per_round"] = int(entry["model_max_steps"])
         values.update(overrides)
         return cls(**values)
-
-
-def host_record() -> dict[str, Any]:
-    """Where a row was computed: the CPU model, the code's git commit (when in a clone) and package versions.
-
-    :return: ``{"cpu": ..., "code": ..., "versions": {...}}``
-    """
-    from sb3_uduc.evaluation.cells import package_versions
-
-    cpu = platform.processor() or platform.machine()
-    try:
-        with open("/proc/cpuinfo", encoding="utf-8") as f:
-            info = dict(ln.split(":", 1) for ln in f.read().split("\n\n")[0].splitlines() if ":" in ln)
-        info = {k.strip(): v.strip() for k, v in info.items()}
-        cpu = info.get("model name", cpu)
-        if "cpu family" in info:
-            cpu += f" (family {info['cpu family']}, model {info.get('model', '?')})"
-    except OSError:
-        pass
-    try:
-        code = subprocess.run(
-            ["git", "rev-parse", "--short", "HEAD"],
-            cwd=Path(__file__).resolve().parent,
-            capture_output=True,
-            text=True,
-            timeout=10,
-            check=True,
-        ).stdout.strip()
-    except (OSError, subprocess.SubprocessError):
-        from sb3_uduc.version import __version__
-
-        code = __version__
-    return {"cpu": cpu, "code": code, "versions": package_versions()}
 
 
 def fit_ensemble(
