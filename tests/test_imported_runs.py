@@ -183,7 +183,8 @@ def test_sweep_copies_a_matching_run_and_evaluates_it_the_same(tmp_path, trained
     assert imported["train_curve"]["rewards"] == [[10.0, 12.0], [20.0, 22.0]]
     assert all(r["code"] and r["cpu"] for r in store.of_kind("eval"))  # the evaluating code and host
     first = {
-        (r["param"], r["value"]): r["episode_rewards"] for r in CellStore(folder / "cells.jsonl").of_kind("eval")
+        (r["param"], r["value"]): r["episode_rewards"]
+        for r in CellStore(folder / "cells.jsonl").of_kind("eval")
     }
     again = {(r["param"], r["value"]): r["episode_rewards"] for r in store.of_kind("eval")}
     assert again == first
@@ -210,3 +211,34 @@ def test_tune_reg_cell_is_imported_not_trained(tmp_path, trained):
     assert cell["imported_from"]["code"] == "abc1234"
     assert cell["setting"] == "uduc:0.5" and len(cell["nominal_rewards"]) == 2
     assert (tmp_path / "models" / "uduc_0.5-seed0.zip").read_bytes() == (folder / row["model"]).read_bytes()
+
+
+def test_sweep_imports_a_tuner_rl_cell_with_its_curve(tmp_path, trained):
+    # tune-reg's rl_cells.jsonl holds training rows as the sweep writes them (plus the tuner's setting key)
+    folder, row = trained
+    rl = tmp_path / "rl"
+    (rl / "models").mkdir(parents=True)
+    shutil.copy(folder / row["model"], rl / "models" / "uduc_0.001-seed0.zip")
+    cell = {**row, "setting": "uduc:0.001", "model": "models/uduc_0.001-seed0.zip", "code": "def5678"}
+    (rl / "rl_cells.jsonl").write_text(json.dumps(cell) + "\n")
+    (run,) = read_runs([rl])  # the folder: its rl_cells.jsonl
+    assert (
+        run["env"] == row["env_id"]
+        and run["steps"] == row["timesteps"]
+        and run["curve"] == row["train_curve"]
+    )
+    out = tmp_path / "sweep"
+    result = run_sweep(_cfg(), out, backend="serial", progress=False, import_runs=[rl / "rl_cells.jsonl"])
+    assert result.complete, result.failed
+    (imported,) = list(CellStore(out / "cells.jsonl").of_kind("train"))
+    assert imported["code"] == "def5678" and imported["train_curve"] == row["train_curve"]
+    assert imported["nominal_rewards"] == row["nominal_rewards"]
+
+
+def test_tuner_cells_record_the_sweep_s_curve():
+    from sb3_uduc.evaluation.sweep_config import make_config as config
+    from sb3_uduc.model_check import tune
+
+    study = config("study-v2")
+    assert (study.train_eval_freq, study.train_eval_episodes) == (tune.RL_CURVE_FREQ, tune.RL_CURVE_EPISODES)
+    assert study.eval_seed == 0  # the tuner's curve and nominal seeds are the study's (base seed 0)

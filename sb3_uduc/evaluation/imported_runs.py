@@ -5,7 +5,8 @@ run is evaluated on the way (its curve's episodes and seeds) does not touch the 
 (``tests/test_imported_runs.py`` trains both ways and compares the weights). So the robustness sweep
 (``--import-runs``) and the coefficient tuner's RL confirmation (``tune-reg --import-runs``) reuse the runs of
 the sample-efficiency benchmark (``benchmarks/sample_efficiency.py``, which keeps each run's final model and
-settings) where their fingerprint matches, and evaluate the copied model with their own protocol.
+settings) and the sweep reuses the tuner's RL cells (``rl/rl_cells.jsonl``) where their fingerprint matches;
+each evaluates the copied model with its own protocol.
 
 A run matches a planned training cell when its env, seed and env steps are the cell's, its class is the
 cell's class and its constructor settings have the cell's :func:`settings_fingerprint`.
@@ -63,29 +64,72 @@ def _resolve(class_path: str) -> Any:
     return obj
 
 
-def read_runs(paths: Iterable[str | Path]) -> list[dict[str, Any]]:
-    """The finished runs with a saved model in the given ``runs.jsonl`` files.
+def _benchmark_curve(row: Mapping[str, Any]) -> dict[str, Any] | None:
+    if not (isinstance(row.get("timesteps"), list) and row.get("returns")):
+        return None
+    return {
+        "freq": int(row["timesteps"][0]),
+        "episodes": len(row["returns"][0]),
+        "seed": None,
+        "seed_base": 10_000,  # benchmarks/sample_efficiency.py: episode i reset with seed 10_000 + i
+        "timesteps": [int(x) for x in row["timesteps"]],
+        "rewards": [[float(x) for x in r] for r in row["returns"]],
+        "eval_s": float(row.get("eval_s", 0.0)),
+    }
 
-    :param paths: JSONL files of ``benchmarks/sample_efficiency.py`` (or folders holding one)
-    :return: the runs, each with ``model_file`` (absolute path of its zip) and ``runs_file``
+
+def read_runs(paths: Iterable[str | Path]) -> list[dict[str, Any]]:
+    """The finished runs with a saved model in the given files, in one form.
+
+    Two kinds of file: the sample-efficiency benchmark's ``runs.jsonl`` (``benchmarks/sample_efficiency.py``)
+    and the coefficient tuner's ``rl_cells.jsonl`` (``tune-reg``: training rows as the sweep writes them).
+
+    :param paths: JSONL files (or folders holding a ``runs.jsonl`` or ``rl_cells.jsonl``)
+    :return: the runs: ``env``, ``seed``, ``steps``, ``kwargs``, ``class_path``, ``model_file`` (absolute path of
+        its zip), ``model_sha256``, ``code``, ``cpu``, ``finished``, ``wall_s``, ``curve`` (a ``train_curve`` or
+        ``None``) and ``runs_file``
     :raises FileNotFoundError: a path that does not exist
     """
     runs: list[dict[str, Any]] = []
     for given in paths:
         path = Path(given)
         if path.is_dir():
-            path = path / "runs.jsonl"
+            path = next(
+                (path / n for n in ("runs.jsonl", "rl_cells.jsonl") if (path / n).exists()),
+                path / "runs.jsonl",
+            )
         if not path.exists():
-            raise FileNotFoundError(f"no runs file at {path} (expected a sample-efficiency runs.jsonl)")
+            raise FileNotFoundError(
+                f"no runs file at {path} (expected a sample-efficiency runs.jsonl or a tune-reg rl_cells.jsonl)"
+            )
         for line in path.read_text(encoding="utf-8").splitlines():
             if not line.strip():
                 continue
             row = json.loads(line)
-            if not row.get("model") or "kwargs" not in row:
+            if not row.get("model") or "kwargs" not in row or "class_path" not in row:
                 continue  # a run from before the benchmark kept its model
             model_file = (path.parent / row["model"]).resolve()
-            if model_file.exists():
-                runs.append({**row, "model_file": str(model_file), "runs_file": str(path.resolve())})
+            if not model_file.exists():
+                continue
+            tuner = row.get("kind") == "train"
+            runs.append(
+                {
+                    "learner": row.get("algo") if tuner else row.get("learner"),
+                    "env": row["env_id"] if tuner else row.get("env"),
+                    "seed": int(row["seed"]),
+                    "steps": int(row["timesteps"] if tuner else row.get("steps", -1)),
+                    "kwargs": row["kwargs"],
+                    "class_path": row["class_path"],
+                    "model_file": str(model_file),
+                    "model_sha256": row.get("model_sha256"),
+                    "code": row.get("code"),
+                    "cpu": row.get("cpu"),
+                    "finished": row.get("finished"),
+                    "wall_s": float(row.get("wall_s", 0.0)),
+                    "curve": row.get("train_curve") if tuner else _benchmark_curve(row),
+                    "runs_file": str(path.resolve()),
+                }
+            )
     return runs
 
 
@@ -104,8 +148,8 @@ def find_run(runs: Sequence[Mapping[str, Any]], payload: Mapping[str, Any]) -> d
     for run in runs:
         if (
             run.get("env") == payload["env_id"]
-            and int(run.get("seed", -1)) == int(payload["seed"])
-            and int(run.get("steps", -1)) == int(payload["timesteps"])
+            and run["seed"] == int(payload["seed"])
+            and run["steps"] == int(payload["timesteps"])
             and _resolve(str(run["class_path"])) is cls
             and settings_fingerprint(run["kwargs"]) == want
         ):
@@ -180,14 +224,6 @@ def import_train_cell(payload: Mapping[str, Any], run: Mapping[str, Any]) -> dic
             "finished": run.get("finished"),
         },
     }
-    if run.get("timesteps") and run.get("returns"):
-        row["train_curve"] = {
-            "freq": int(run["timesteps"][0]),
-            "episodes": len(run["returns"][0]),
-            "seed": None,
-            "seed_base": 10_000,  # benchmarks/sample_efficiency.py: episode i reset with seed 10_000 + i
-            "timesteps": [int(t) for t in run["timesteps"]],
-            "rewards": [[float(x) for x in r] for r in run["returns"]],
-            "eval_s": float(run.get("eval_s", 0.0)),
-        }
+    if run.get("curve"):
+        row["train_curve"] = run["curve"]
     return row

@@ -161,6 +161,11 @@ class RLResult:
     accepted: bool | None = None
 
 
+#: The RL cells' training curve: every 2,000 env steps, 10 deterministic episodes (the ``study-v2`` presets').
+RL_CURVE_FREQ = 2000
+RL_CURVE_EPISODES = 10
+
+
 def rl_cells(path: str | Path) -> dict[tuple[str, int], dict[str, Any]]:
     """The finished RL cells of ``rl_cells.jsonl``.
 
@@ -183,7 +188,7 @@ def _train_cell(
     from sb3_uduc.evaluation.algorithm_hyperparams import resolve_hyperparams
     from sb3_uduc.evaluation.algorithms import get_algorithm
     from sb3_uduc.evaluation.cells import run_train_cell
-    from sb3_uduc.evaluation.episodes import nominal_seed
+    from sb3_uduc.evaluation.episodes import nominal_seed, train_curve_seed
     from sb3_uduc.evaluation.imported_runs import find_run, import_train_cell
 
     overrides: dict[str, Any] = {}
@@ -206,6 +211,10 @@ def _train_cell(
         "model_relpath": f"models/{name}",
         "nominal_episodes": int(episodes),
         "nominal_seed": nominal_seed(0, int(seed)),
+        # a training curve as the sweep's study presets record one, so that the sweep can import the cell
+        "train_eval_freq": RL_CURVE_FREQ,
+        "train_eval_episodes": RL_CURVE_EPISODES,
+        "train_eval_seed": train_curve_seed(0, int(seed)),
     }
     run = find_run(runs, payload) if runs else None
     row = run_train_cell(payload) if run is None else import_train_cell(payload, run)
