@@ -30,6 +30,15 @@ def test_top_level_file_is_the_bundled_one():
     assert top.is_file() and top.resolve() == DEFAULT_CONF.resolve()
 
 
+def test_every_top_level_config_is_a_link_to_the_bundled_one():
+    # an editor (or sed -i) that replaces a link by a copy would leave the packaged config, which the learners
+    # read, behind the top-level one that people edit
+    files = sorted((REPO / "zoo_configs").glob("*.yml"))
+    assert {f.name for f in files} == {f.name for f in DEFAULT_CONF.parent.glob("*.yml")}
+    for f in files:
+        assert f.is_symlink() and f.resolve() == (DEFAULT_CONF.parent / f.name).resolve(), f.name
+
+
 def test_paper_entries_follow_tables_4_and_5():
     stand = load_zoo_config("UDUC/WalkerStand-v0")
     assert stand["n_timesteps"] == 200_000 and stand["policy"] == "MlpPolicy"
