@@ -42,10 +42,12 @@ from sb3_uduc.evaluation.host import VERSIONED_PACKAGES, code_version, cpu_model
 __all__ = [
     "VERSIONED_PACKAGES",
     "init_worker",
+    "nominal_record",
     "package_versions",
     "run_cell",
     "run_eval_cell",
     "run_train_cell",
+    "train_row_identity",
 ]
 
 _WORKER_READY = False
@@ -133,30 +135,11 @@ def run_train_cell(payload: Mapping[str, Any]) -> dict[str, Any]:
     ep_rewards = [float(r) for r in env.get_episode_rewards()]
     env.close()
     eval_s = 0.0 if curve is None else curve.eval_s
-    nominal: dict[str, Any] = {}
-    if int(payload.get("nominal_episodes", 0)) > 0:
-        t0 = time.perf_counter()
-        vec_env = make_eval_env(env_id)
-        rewards, lengths = evaluate_episodes(
-            model, vec_env, int(payload["nominal_episodes"]), int(payload["nominal_seed"])
-        )
-        vec_env.close()
-        eval_s += time.perf_counter() - t0
-        nominal = {
-            "nominal_rewards": rewards,
-            "nominal_lengths": lengths,
-            "nominal_seed": int(payload["nominal_seed"]),
-        }
+    nominal, nominal_s = nominal_record(model, payload)
+    eval_s += nominal_s
     buffer = _save_model_bytes(model)
     row: dict[str, Any] = {
-        "kind": "train",
-        "algo": payload["algo"],
-        "seed": int(payload["seed"]),
-        "env_id": payload["env_id"],
-        "class_path": payload["class_path"],
-        "kwargs": payload["kwargs"],
-        "timesteps": int(payload["timesteps"]),
-        "model": payload["model_relpath"],
+        **train_row_identity(payload),
         "train_episodes": len(ep_rewards),
         "last_train_reward": ep_rewards[-1] if ep_rewards else None,
         "model_sha256": hashlib.sha256(buffer).hexdigest(),
@@ -175,6 +158,47 @@ def run_train_cell(payload: Mapping[str, Any]) -> dict[str, Any]:
     else:
         atomic_write_bytes(Path(payload["model_path"]), buffer)
     return row
+
+
+def train_row_identity(payload: Mapping[str, Any]) -> dict[str, Any]:
+    """The fields of a training row that say which cell it is (from its payload).
+
+    :param payload: the training cell's payload
+    :return: ``kind``, ``algo``, ``seed``, ``env_id``, ``class_path``, ``kwargs``, ``timesteps``, ``model``
+    """
+    return {
+        "kind": "train",
+        "algo": payload["algo"],
+        "seed": int(payload["seed"]),
+        "env_id": payload["env_id"],
+        "class_path": payload["class_path"],
+        "kwargs": payload["kwargs"],
+        "timesteps": int(payload["timesteps"]),
+        "model": payload["model_relpath"],
+    }
+
+
+def nominal_record(model: Any, payload: Mapping[str, Any]) -> tuple[dict[str, Any], float]:
+    """The nominal return a training cell's payload asks for (``nominal_episodes`` on ``nominal_seed``).
+
+    :param model: the trained model
+    :param payload: the training cell's payload
+    :return: ``({"nominal_rewards", "nominal_lengths", "nominal_seed"} or {} for 0 episodes, seconds spent)``
+    """
+    if int(payload.get("nominal_episodes", 0)) <= 0:
+        return {}, 0.0
+    t0 = time.perf_counter()
+    vec_env = make_eval_env(str(payload["env_id"]))
+    rewards, lengths = evaluate_episodes(
+        model, vec_env, int(payload["nominal_episodes"]), int(payload["nominal_seed"])
+    )
+    vec_env.close()
+    record = {
+        "nominal_rewards": rewards,
+        "nominal_lengths": lengths,
+        "nominal_seed": int(payload["nominal_seed"]),
+    }
+    return record, time.perf_counter() - t0
 
 
 def _save_model_bytes(model: Any) -> bytes:

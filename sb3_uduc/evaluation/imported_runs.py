@@ -126,6 +126,7 @@ def read_runs(paths: Iterable[str | Path]) -> list[dict[str, Any]]:
                     "cpu": row.get("cpu"),
                     "finished": row.get("finished"),
                     "wall_s": float(row.get("wall_s", 0.0)),
+                    "versions": row.get("versions"),
                     "curve": row.get("train_curve") if tuner else _benchmark_curve(row),
                     "runs_file": str(path.resolve()),
                 }
@@ -168,14 +169,10 @@ def import_train_cell(payload: Mapping[str, Any], run: Mapping[str, Any]) -> dic
     :return: the training row, with ``imported_from`` naming the run (file, code version, host CPU)
     :raises ValueError: the run's model file is not the one it recorded (its SHA-256 differs)
     """
-    import time
-
-    from sb3_uduc.evaluation.cells import init_worker, package_versions
-    from sb3_uduc.evaluation.episodes import evaluate_episodes, make_eval_env
+    from sb3_uduc.evaluation.cells import init_worker, nominal_record, package_versions, train_row_identity
     from sb3_uduc.evaluation.saved_models import load_model
 
     init_worker()
-    start = time.perf_counter()
     data = Path(run["model_file"]).read_bytes()
     sha = hashlib.sha256(data).hexdigest()
     if run.get("model_sha256") and sha != run["model_sha256"]:
@@ -188,32 +185,16 @@ def import_train_cell(payload: Mapping[str, Any], run: Mapping[str, Any]) -> dic
     shutil.copyfile(run["model_file"], tmp)
     tmp.replace(target)
     nominal: dict[str, Any] = {}
+    nominal_s = 0.0
     if int(payload.get("nominal_episodes", 0)) > 0:
-        model = load_model(str(payload["class_path"]), target)
-        env = make_eval_env(str(payload["env_id"]))
-        rewards, lengths = evaluate_episodes(
-            model, env, int(payload["nominal_episodes"]), int(payload["nominal_seed"])
-        )
-        env.close()
-        nominal = {
-            "nominal_rewards": rewards,
-            "nominal_lengths": lengths,
-            "nominal_seed": int(payload["nominal_seed"]),
-        }
+        nominal, nominal_s = nominal_record(load_model(str(payload["class_path"]), target), payload)
     row: dict[str, Any] = {
-        "kind": "train",
-        "algo": payload["algo"],
-        "seed": int(payload["seed"]),
-        "env_id": payload["env_id"],
-        "class_path": payload["class_path"],
-        "kwargs": payload["kwargs"],
-        "timesteps": int(payload["timesteps"]),
-        "model": payload["model_relpath"],
+        **train_row_identity(payload),
         "model_sha256": sha,
         **nominal,
-        "wall_s": float(run.get("wall_s", 0.0)),
-        "eval_s": round(time.perf_counter() - start, 3),
-        "versions": package_versions(),
+        "wall_s": float(run.get("wall_s", 0.0)),  # the training's
+        "eval_s": round(nominal_s, 3),
+        "versions": run.get("versions") or package_versions(),  # the training's where it recorded them
         "code": run.get("code"),  # the training's, as in a trained cell's row
         "cpu": run.get("cpu"),
         "imported_from": {
