@@ -58,6 +58,12 @@ SETTINGS: dict[str, tuple[str, dict[str, Any]]] = {
         {"actor_update_interval": 4, "gradient_steps": 20},
     ),
     "reset5k": ("SAC networks reset every 5k env steps (SR-SAC)", {"reset_interval": 5000}),
+    # the diagnosis's point 5: the entry's temperature lr 3e-3 (Table 4) takes alpha from 1 to ~0.012 within
+    # 2k-4k env steps, before the walker has found how to get up from every start; SB3's default is the lr, 3e-4
+    "entlr3e-4": (
+        "temperature learning rate 3e-4 (SB3's default) instead of Table 4's 3e-3",
+        {"ent_coef_lr": 3e-4},
+    ),
 }
 
 
