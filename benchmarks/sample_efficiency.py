@@ -14,7 +14,9 @@ each learner plays ``--eval-episodes`` deterministic episodes on a separate env 
 ``10_000 + i`` (the same initial states for every learner and evaluation: common random numbers).
 
 Each finished (learner, seed) run is appended as one JSON line to ``<out>/runs.jsonl`` (curve, wall time,
-time split, per-model-update statistics) and skipped when the command is run again, so the benchmark can be
+time split, per-model-update statistics, the resolved settings, code version and CPU), its final model kept as
+``<out>/models/<learner>-seed<seed>.zip`` (``--no-save-models``: not kept; the robustness sweep and the tuner
+import these runs instead of retraining: ``--import-runs``), and skipped when the command is run again, so the benchmark can be
 run in pieces, in parallel (one process per core, e.g. ``--learners sac nll`` and ``--learners sac-utd uduc``),
 and across sessions; processes on the same folder take runs from one list (claim files in ``<out>/claims``). ``--report`` (or the end of every run) rewrites ``<out>/curves.csv``,
 ``<out>/summary.json`` and ``<out>/sample_efficiency.png`` (median and IQR over seeds) from the JSONL.
