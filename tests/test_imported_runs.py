@@ -213,6 +213,59 @@ def test_tune_reg_cell_is_imported_not_trained(tmp_path, trained):
     assert (tmp_path / "models" / "uduc_0.5-seed0.zip").read_bytes() == (folder / row["model"]).read_bytes()
 
 
+def test_tuner_sees_runs_that_finish_while_it_runs(tmp_path, trained, monkeypatch):
+    # the tuner runs for hours beside the benchmark: each cell reads the runs files again, so a run written
+    # after the tuner started is imported, not trained a second time
+    from sb3_uduc.evaluation import cells
+    from sb3_uduc.model_check.check import LossSetting
+    from sb3_uduc.model_check.tune import confirm
+
+    def no_training(payload):
+        raise AssertionError(f"trained {payload['algo']} seed {payload['seed']} instead of importing it")
+
+    monkeypatch.setattr(cells, "run_train_cell", no_training)
+    folder, row = trained
+    env = row["env_id"]
+    path = _write_runs(
+        tmp_path / "bench",
+        folder,
+        row,
+        learner="nll",
+        seed=0,
+        steps=row["timesteps"],
+        kwargs=resolve_hyperparams("nll", env, "cpu", {})[0],
+    )
+    first = json.loads(path.read_text())
+    later = [("uduc", 0), ("nll", 1), ("uduc", 1)]
+
+    def on_cell(cell):  # the benchmark finishes the next run while the tuner evaluates this one
+        if later:
+            learner, seed = later.pop(0)
+            overrides = {"reg_coef": 0.5} if learner == "uduc" else {}
+            run = {
+                **first,
+                "learner": learner,
+                "seed": seed,
+                "kwargs": resolve_hyperparams(learner, env, "cpu", overrides)[0],
+            }
+            with path.open("a") as f:
+                f.write(json.dumps(run) + "\n")
+
+    results, _ = confirm(
+        [LossSetting("uduc", 0.5, 1.0)],
+        env,
+        [0, 1],
+        tmp_path / "rl",
+        timesteps=row["timesteps"],
+        episodes=2,
+        on_cell=on_cell,
+        import_runs=[path],
+    )
+    cells_done = [json.loads(line) for line in (tmp_path / "rl" / "rl_cells.jsonl").read_text().splitlines()]
+    assert len(cells_done) == 4 and all(c["imported_from"]["code"] == "abc1234" for c in cells_done)
+    assert set(results[0].returns) == {0, 1}
+
+
 def test_sweep_imports_a_tuner_rl_cell_with_its_curve(tmp_path, trained):
     # tune-reg's rl_cells.jsonl holds training rows as the sweep writes them (plus the tuner's setting key)
     folder, row = trained

@@ -183,8 +183,20 @@ def _train_cell(
     episodes: int,
     variant: str,
     models: Path,
-    runs: Sequence[Mapping[str, Any]] = (),
+    runs: Sequence[Mapping[str, Any]] | Callable[[], Sequence[Mapping[str, Any]]] = (),
 ) -> dict[str, Any]:
+    """Train one RL cell, or import it from a run that trained it already.
+
+    :param setting: the loss setting
+    :param env_id: the nominal task
+    :param seed: training seed
+    :param timesteps: env steps
+    :param episodes: deterministic nominal episodes
+    :param variant: zoo variant of the learner's settings
+    :param models: folder of the cells' zips
+    :param runs: the runs to import from (:func:`~sb3_uduc.evaluation.imported_runs.read_runs`), or a function
+        returning them, called for this cell: a tuner that runs for hours sees the runs that finished meanwhile
+    """
     from sb3_uduc.evaluation.algorithm_hyperparams import resolve_hyperparams
     from sb3_uduc.evaluation.algorithms import get_algorithm
     from sb3_uduc.evaluation.cells import run_train_cell
@@ -216,6 +228,8 @@ def _train_cell(
         "train_eval_episodes": RL_CURVE_EPISODES,
         "train_eval_seed": train_curve_seed(0, int(seed)),
     }
+    if callable(runs):
+        runs = runs()
     run = find_run(runs, payload) if runs else None
     row = run_train_cell(payload) if run is None else import_train_cell(payload, run)
     return {"setting": setting.key, "nominal_median": float(np.median(row["nominal_rewards"])), **row}
@@ -253,7 +267,8 @@ def confirm(
     :param poll_s: how often to look whether cells that other processes run have finished
     :param import_runs: ``runs.jsonl`` files of the sample-efficiency benchmark: a cell one of their runs
         trained already (same settings, seed, steps) is copied from it and evaluated, not trained again
-        (:mod:`~sb3_uduc.evaluation.imported_runs`; only with the default ``train_cell``)
+        (:mod:`~sb3_uduc.evaluation.imported_runs`; only with the default ``train_cell``); the files are read
+        again before each cell, so runs that finish while the tuner runs are used
     :return: ``(one result per candidate tried, the chosen setting or None)``
     """
     from sb3_uduc.evaluation.paired import bootstrap_mean_ci
@@ -269,7 +284,8 @@ def confirm(
 
         from sb3_uduc.evaluation.imported_runs import read_runs
 
-        train_cell = partial(_train_cell, runs=read_runs(import_runs)) if import_runs else _train_cell
+        read_runs(import_runs)  # a missing file fails now, not after hours of cells
+        train_cell = partial(_train_cell, runs=lambda: read_runs(import_runs)) if import_runs else _train_cell
     train = train_cell
     host = host_record()
 
