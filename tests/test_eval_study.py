@@ -10,6 +10,7 @@ import shutil
 
 import numpy as np
 import pytest
+from tiny_settings import TINY_SWEEP_HYPERPARAMS
 
 from sb3_uduc.evaluation.aggregate import (
     nominal_by_algo,
@@ -54,15 +55,7 @@ TINY_MB = {
     "timesteps": 200,
     "nominal_threshold": 30.0,
     "alt_quantile": 0.1,
-    "hyperparams": {
-        "learning_starts": 100,
-        "batch_size": 32,
-        "policy_kwargs": {"net_arch": [16, 16]},
-        "model_hidden": [16, 16],
-        "ensemble_size": 2,
-        "model_train_freq": 100,
-        "rollouts_per_step": 10,
-    },
+    "hyperparams": TINY_SWEEP_HYPERPARAMS,
 }
 
 

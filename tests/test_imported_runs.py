@@ -10,6 +10,7 @@ from pathlib import Path
 
 import pytest
 import torch as th
+from tiny_settings import TINY_SWEEP_HYPERPARAMS
 
 from sb3_uduc.evaluation.algorithm_hyperparams import resolve_hyperparams
 from sb3_uduc.evaluation.cell_store import CellStore
@@ -22,15 +23,6 @@ from sb3_uduc.evaluation.sweep_config import make_config
 from sb3_uduc.train.settings import resolve_hyperparams as resolve_train
 
 ROOT = Path(__file__).resolve().parents[1]
-TINY_MB = {
-    "learning_starts": 100,
-    "batch_size": 32,
-    "policy_kwargs": {"net_arch": [16, 16]},
-    "model_hidden": [16, 16],
-    "ensemble_size": 2,
-    "model_train_freq": 100,
-    "rollouts_per_step": 10,
-}
 
 
 def _cfg(**kw):
@@ -41,7 +33,7 @@ def _cfg(**kw):
         params=("pole_length",),
         zoo_variant="cpu",
         timesteps=300,
-        hyperparams=TINY_MB,
+        hyperparams=TINY_SWEEP_HYPERPARAMS,
         **kw,
     )
 

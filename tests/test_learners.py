@@ -18,6 +18,7 @@ import numpy as np
 import pytest
 import torch as th
 from test_sac_with_model import TINY
+from tiny_settings import TINY_SWEEP_HYPERPARAMS
 
 from sb3_uduc.buffers import MixedSampling, ModelReplayBuffer
 from sb3_uduc.learners import LEARNERS, get_learner, make_model_free, model_free_defaults
@@ -402,15 +403,7 @@ def test_tiny_sweep_trains_and_evaluates_td3_uduc_and_td3(tmp_path):
         params=("pole_length",),
         zoo_variant="cpu",
         timesteps=200,
-        hyperparams={
-            "learning_starts": 100,
-            "batch_size": 32,
-            "policy_kwargs": {"net_arch": [16, 16]},
-            "model_hidden": [16, 16],
-            "ensemble_size": 2,
-            "model_train_freq": 100,
-            "rollouts_per_step": 10,
-        },
+        hyperparams=TINY_SWEEP_HYPERPARAMS,
     )
     result = run_sweep(cfg, tmp_path, backend="serial", progress=False)
     assert result.complete, result.failed

@@ -12,6 +12,7 @@ from pathlib import Path
 
 import numpy as np
 import pytest
+from tiny_settings import TINY_SWEEP_HYPERPARAMS
 
 from sb3_uduc.envs import EnvSpecError
 from sb3_uduc.evaluation.aggregate import aggregate, robust_auc_table, summarize
@@ -375,15 +376,7 @@ def test_model_based_variants_run_end_to_end(tmp_path):
         params=("pole_length",),
         zoo_variant="cpu",
         timesteps=300,
-        hyperparams={
-            "learning_starts": 100,
-            "batch_size": 32,
-            "policy_kwargs": {"net_arch": [16, 16]},
-            "model_hidden": [16, 16],
-            "ensemble_size": 2,
-            "model_train_freq": 100,
-            "rollouts_per_step": 10,
-        },
+        hyperparams=TINY_SWEEP_HYPERPARAMS,
     )
     result = run_sweep(cfg, tmp_path, backend="serial", progress=False)
     assert result.complete, result.failed
