@@ -36,7 +36,6 @@ import hashlib
 import json
 import os
 import platform
-import subprocess
 import sys
 import time
 from pathlib import Path
@@ -55,6 +54,7 @@ from stable_baselines3.common.callbacks import BaseCallback
 
 from sb3_uduc import tune_malloc
 from sb3_uduc.envs import make_env
+from sb3_uduc.evaluation.host import code_version, cpu_model
 from sb3_uduc.fast_sac.fast_sac import FastSAC
 from sb3_uduc.sac_with_model import SACWithModel
 from sb3_uduc.train.settings import resolve_hyperparams
@@ -156,35 +156,6 @@ class ModelStatsCallback(BaseCallback):
                 {k: round(float(v), 5) for k, v in stats.items() if k in keep or k.startswith("holdout_r2_")}
             )
         return True
-
-
-def code_version() -> str:
-    """The git commit of the code this process runs: the checkout of the imported ``sb3_uduc`` (``unknown``
-    outside a checkout)."""
-    import sb3_uduc
-
-    try:
-        here = Path(sb3_uduc.__file__).resolve().parent
-        return subprocess.run(
-            ["git", "-C", str(here), "rev-parse", "--short", "HEAD"],
-            capture_output=True,
-            text=True,
-            check=True,
-        ).stdout.strip()
-    except (OSError, subprocess.CalledProcessError):
-        return "unknown"
-
-
-def cpu_model() -> str:
-    """``model name`` of /proc/cpuinfo, with the family and model numbers."""
-    info: dict[str, str] = {}
-    try:
-        for line in Path("/proc/cpuinfo").read_text().splitlines():
-            key, _, value = line.partition(":")
-            info.setdefault(key.strip(), value.strip())
-    except OSError:
-        return platform.processor()
-    return f"{info.get('model name', '?')} (family {info.get('cpu family', '?')}, model {info.get('model', '?')})"
 
 
 def build(

@@ -46,12 +46,11 @@ from sample_efficiency import (
     SeededEvalCallback,
     build,
     claim,
-    code_version,
-    cpu_model,
     load_runs,
 )
 
 from sb3_uduc import tune_malloc
+from sb3_uduc.evaluation.host import code_version, cpu_model
 
 #: Torso height thresholds of the labels (dm_control walker: standing height 1.2, the reward's margin 0.6).
 STAND_HEIGHT, LIE_HEIGHT = 1.1, 0.6
