@@ -108,14 +108,19 @@ UDUC/WalkerStand-v0@cpu: &walker_cpu
   model_lr: !!float 1e-3
   # uduc 0.5: the paper's protocol at our scale (`python -m sb3_uduc tune-reg`, RESULTS.md "The regularizers
   # must act"): Table 5's 0.01 gives NLL's ensemble; 0.5 is the largest coefficient the model-level screen keeps
-  # (nominal R2 within 0.02 of NLL's, disagreement 1.29x) and its nominal return is not below MBPO's on seeds
-  # 0-2. fdiv and l2 keep Table 5 until their RL confirmation has run (Table 5's l2 0.1 collapses the model).
+  # (nominal R2 within 0.02 of NLL's, disagreement 1.29x) and its nominal return is not below MBPO's beyond
+  # the seed noise (seeds 0-1: 813 / 842 vs 971 / 138; the rule accepts it whatever seed 2 gives). fdiv and
+  # l2 keep Table 5 until their RL confirmation has run (Table 5's l2 0.1 collapses the model).
   reg_coef: {nll: 0.0, l2: 0.1, fdiv: 0.01, uduc: 0.5}
 
 UDUC/WalkerWalk-v0@cpu:
   <<: *walker_cpu
   n_timesteps: !!float 2e4
-  reg_coef: {nll: 0.0, l2: 0.01, fdiv: 0.001, uduc: 0.001}
+  # uduc 0.5: on transitions of MBPO's walking policy, Table 5's 0.001 gives NLL's ensemble; 0.5 is the largest
+  # coefficient the model-level screen keeps (nominal R2 -0.001, disagreement 1.33x; 1.0 degrades the fit), as
+  # on walker_stand. Its RL confirmation against MBPO is the sample-efficiency benchmark's walker_walk runs
+  # (`tune-reg --import-runs`). fdiv and l2 keep Table 5 until theirs has run.
+  reg_coef: {nll: 0.0, l2: 0.01, fdiv: 0.001, uduc: 0.5}
 
 UDUC/HumanoidWalk-v0@cpu:
   <<: *walker_cpu
