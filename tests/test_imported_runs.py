@@ -189,6 +189,43 @@ def test_sweep_refuses_a_model_file_that_is_not_the_run_s(tmp_path, trained):
         run_sweep(_cfg(), tmp_path / "sweep", backend="serial", progress=False, import_runs=[runs])
 
 
+def test_sweep_sees_runs_that_finish_while_it_runs(tmp_path, trained, monkeypatch):
+    # a sweep started while the benchmark still trains: the runs files are read again before each training
+    # cell, so seed 1's run, written after the sweep started, is imported when the sweep reaches it
+    from sb3_uduc.evaluation import cells, sweep
+
+    def no_training(payload):
+        raise AssertionError(f"trained {payload['algo']} seed {payload['seed']} instead of importing it")
+
+    monkeypatch.setattr(cells, "run_train_cell", no_training)
+    folder, row = trained
+    path = _write_runs(tmp_path / "bench", folder, row)
+    seed1 = {**json.loads(path.read_text()), "seed": 1}
+    imported = sweep.import_train_cell
+
+    def import_then_finish_seed1(payload, run):  # seed 1's run finishes while the sweep imports seed 0
+        out = imported(payload, run)
+        with path.open("a") as f:
+            f.write(json.dumps(seed1) + "\n")
+        return out
+
+    monkeypatch.setattr(sweep, "import_train_cell", import_then_finish_seed1)
+    cfg = make_config(
+        "tiny",
+        algos=("uduc",),
+        seeds=(0, 1),
+        params=("pole_length",),
+        zoo_variant="cpu",
+        timesteps=300,
+        hyperparams=TINY_SWEEP_HYPERPARAMS,
+    )
+    result = run_sweep(cfg, tmp_path / "sweep", backend="serial", progress=False, import_runs=[path])
+    assert result.complete, result.failed
+    rows = list(CellStore(tmp_path / "sweep" / "cells.jsonl").of_kind("train"))
+    assert sorted(r["seed"] for r in rows) == [0, 1]
+    assert all(r["imported_from"]["code"] == "abc1234" for r in rows)
+
+
 def test_tune_reg_cell_is_imported_not_trained(tmp_path, trained):
     from sb3_uduc.model_check.check import LossSetting
     from sb3_uduc.model_check.tune import _train_cell

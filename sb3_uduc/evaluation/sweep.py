@@ -157,7 +157,9 @@ def run_sweep(
     :param console: a :class:`rich.console.Console` (default: a new one)
     :param import_runs: ``runs.jsonl`` files of the sample-efficiency benchmark: a training cell that one of
         their runs trained already (same class, settings, env, seed, steps) is copied from it instead of
-        trained (:mod:`~sb3_uduc.evaluation.imported_runs`; not part of the fingerprint: the cell is the same)
+        trained (:mod:`~sb3_uduc.evaluation.imported_runs`; not part of the fingerprint: the cell is the same);
+        the files are read again before each training cell starts, so a run that finishes while the sweep runs
+        is imported when the sweep reaches its cell
     :return: what happened; the tables are also in ``out``; ``out/sweep.json`` records the settings and the
         effective hyperparameters of every algorithm
     :raises sb3_uduc.evaluation.saved_models.ModelEnvMismatchError: a user model (``model_path``) whose spaces
@@ -173,7 +175,7 @@ def run_sweep(
     out = Path(out).resolve()
     check_backend(backend)  # every input error before the results folder exists
     plan = make_plan(config)
-    runs = read_runs(import_runs) if import_runs else []
+    read_runs(import_runs)  # a missing file fails here, before the results folder exists
     if config.model_path:  # once, up front (not once per evaluation cell)
         check_model_env(config.model_path, plan.nominal_env_id)
     out.mkdir(parents=True, exist_ok=True)
@@ -181,7 +183,7 @@ def run_sweep(
         for stale in out.glob("models/.*.tmp"):  # a model write cut by a kill
             stale.unlink()
         return _run_locked(
-            plan, out, backend, workers, ray_address, max_cells, progress, console, start, runs
+            plan, out, backend, workers, ray_address, max_cells, progress, console, start, import_runs
         )
 
 
@@ -195,7 +197,7 @@ def _run_locked(
     progress: bool,
     console: Any,
     start: float,
-    runs: Sequence[Mapping[str, Any]] = (),
+    import_runs: Sequence[str | Path] = (),
 ) -> SweepResult:
     """The body of :func:`run_sweep` once ``out`` is locked: run the missing cells, then write the report."""
     from rich.markup import escape
@@ -206,15 +208,11 @@ def _run_locked(
             f"[yellow]{escape(str(out / 'cells.jsonl'))}: dropped a torn last line (interrupted write)[/yellow]"
         )
     check_folder(out, plan, store)
+    runs = read_runs(import_runs) if import_runs else []
     for key in [k for k in plan.train if k not in store and runs]:
-        run = find_run(runs, plan.train[key])
-        if run is not None:
-            payload = {**plan.train[key], "model_path": str(out / plan.train[key]["model_relpath"])}
-            row = import_train_cell(payload, run)
+        row = _import(plan, out, key, runs, console)
+        if row is not None:
             store.append(row)
-            console.print(
-                f"imported {key} from {escape(run['runs_file'])} (trained by code {run.get('code')})"
-            )
 
     todo_train = [k for k in plan.train if k not in store]
     todo_eval = [k for k in plan.evals if k not in store]
@@ -222,10 +220,34 @@ def _run_locked(
     interrupted = False
     n_ran = 0
     if todo_train or todo_eval:
-        scheduler = _CellScheduler(plan, out, store, make_backend(backend, workers, ray_address), console)
+        engine = make_backend(backend, workers, ray_address)
+        scheduler = _CellScheduler(plan, out, store, engine, console, import_runs)
         scheduler.run(todo_train, todo_eval, max_cells, progress)
         failed, interrupted, n_ran = scheduler.failed, scheduler.interrupted, scheduler.n_ran
     return _sweep_result(plan, store, out, n_ran, failed, interrupted, start)
+
+
+def _import(
+    plan: SweepPlan, out: Path, key: str, runs: Sequence[Mapping[str, Any]], console: Any
+) -> dict[str, Any] | None:
+    """The training cell ``key`` copied from the run of ``runs`` that trained it, or ``None`` (none did).
+
+    :param plan: the sweep plan
+    :param out: results folder (locked)
+    :param key: a training cell of ``plan``
+    :param runs: the runs to import from (:func:`~sb3_uduc.evaluation.imported_runs.read_runs`)
+    :param console: a :class:`rich.console.Console`
+    :return: the cell's row (not stored yet)
+    """
+    from rich.markup import escape
+
+    run = find_run(runs, plan.train[key])
+    if run is None:
+        return None
+    payload = {**plan.train[key], "model_path": str(out / plan.train[key]["model_relpath"])}
+    row = import_train_cell(payload, run)
+    console.print(f"imported {key} from {escape(run['runs_file'])} (trained by code {run.get('code')})")
+    return row
 
 
 def _progress_bars(console: Any, progress: bool) -> Any:
@@ -255,10 +277,21 @@ class _CellScheduler:
     :param store: the finished cells
     :param engine: the backend (:func:`~sb3_uduc.evaluation.backends.make_backend`)
     :param console: a :class:`rich.console.Console`
+    :param import_runs: runs files read again before each training cell starts (``run_sweep``'s
+        ``import_runs``): a run that finished since the sweep started is imported, not trained again
     """
 
-    def __init__(self, plan: SweepPlan, out: Path, store: CellStore, engine: Any, console: Any) -> None:
+    def __init__(
+        self,
+        plan: SweepPlan,
+        out: Path,
+        store: CellStore,
+        engine: Any,
+        console: Any,
+        import_runs: Sequence[str | Path] = (),
+    ) -> None:
         self.plan = plan
+        self.import_runs = list(import_runs)
         self.out = out
         self.store = store
         self.engine = engine
@@ -345,6 +378,11 @@ class _CellScheduler:
         self.engine.submit(key, payload, handle)
 
     def _submit_train(self, key: str) -> None:
+        if self.import_runs:
+            row = _import(self.plan, self.out, key, read_runs(self.import_runs), self.console)
+            if row is not None:
+                self._store_training(key, row)
+                return
         payload = dict(self.plan.train[key])
         payload.update(
             model_path=str(self.out / payload["model_relpath"]), return_bytes=self.engine.return_bytes
