@@ -20,6 +20,7 @@ update, load average); the summary is the median over round pairs of neighbour /
 from __future__ import annotations
 
 import argparse
+import contextlib
 import json
 import os
 import signal
@@ -88,9 +89,10 @@ def main() -> None:
                 rows.append(probe(args.steps, label))
                 with out.open("a", encoding="utf-8") as f:
                     f.write(json.dumps(rows[-1]) + "\n")
-    finally:
+    finally:  # resume every process, also one whose neighbour has ended meanwhile
         for pid in args.pause:
-            os.kill(pid, signal.SIGCONT)
+            with contextlib.suppress(ProcessLookupError):
+                os.kill(pid, signal.SIGCONT)
     ratios = [
         b["sac_ms_per_update"] / a["sac_ms_per_update"] for a, b in zip(rows[::2], rows[1::2], strict=True)
     ]
