@@ -18,6 +18,7 @@ import numpy as np
 
 __all__ = [
     "TrainingCurveCallback",
+    "deterministic_predictor",
     "eval_seed",
     "evaluate_episodes",
     "make_eval_env",
@@ -107,7 +108,7 @@ def evaluate_episodes(model: Any, vec_env: Any, n_episodes: int, seed: int) -> t
 
     vec_env.seed(int(seed))
     rewards, lengths = evaluate_policy(
-        model,
+        deterministic_predictor(model),
         vec_env,
         n_eval_episodes=int(n_episodes),
         deterministic=True,
@@ -115,6 +116,110 @@ def evaluate_episodes(model: Any, vec_env: Any, n_episodes: int, seed: int) -> t
         warn=False,
     )
     return [float(r) for r in rewards], [int(n) for n in lengths]  # type: ignore[union-attr]
+
+
+def deterministic_predictor(model: Any) -> Any:
+    """What :func:`evaluate_episodes` plays: ``model``, or the same deterministic actions with less overhead.
+
+    SB3's ``predict`` switches every module to eval mode on each call, and a SAC actor builds a
+    ``torch.distributions.Normal`` only to take its mode; on a one-env evaluation that is most of the policy's
+    time. For a model whose ``predict`` is SB3's own (:class:`_FastDeterministicPredictor` checks it), the
+    predictor switches the mode once and, for SAC's ``Actor`` (and subclasses that keep its forward), computes
+    ``tanh(mu(latent_pi(features)))`` directly: the same operations on the same tensors, so the same actions
+    to the last bit (``test_fast_predictor_plays_the_same_actions``). Anything else is played as it is.
+
+    :param model: an SB3 model or any ``predict``-er (e.g. a planner)
+    :return: an object with SB3's ``predict`` signature
+    """
+    predictor = _FastDeterministicPredictor.wrap(model)
+    return model if predictor is None else predictor
+
+
+class _FastDeterministicPredictor:
+    """SB3's ``BasePolicy.predict(obs, deterministic=True)`` without the per-call mode switch (see
+    :func:`deterministic_predictor`).
+
+    :param policy: the model's policy (put in eval mode here, once)
+    :param sac_actor: the policy's SAC ``Actor`` when its deterministic action is ``tanh(mu(...))``, else ``None``
+    """
+
+    def __init__(self, policy: Any, sac_actor: Any) -> None:
+        self.policy = policy
+        self.sac_actor = sac_actor
+        policy.set_training_mode(False)
+
+    @classmethod
+    def wrap(cls, model: Any) -> _FastDeterministicPredictor | None:
+        """The fast predictor of ``model``, or ``None`` where its ``predict`` is not SB3's own.
+
+        :param model: the model to play
+        :return: the predictor or ``None``
+        """
+        from gymnasium import spaces
+        from stable_baselines3.common.base_class import BaseAlgorithm
+        from stable_baselines3.common.policies import BasePolicy
+        from stable_baselines3.sac.policies import Actor, SACPolicy
+
+        policy = getattr(model, "policy", None)
+        if not (
+            isinstance(model, BaseAlgorithm)
+            and type(model).predict is BaseAlgorithm.predict
+            and isinstance(policy, BasePolicy)
+            and type(policy).predict is BasePolicy.predict
+            and isinstance(policy.action_space, spaces.Box)
+            and not isinstance(policy.observation_space, spaces.Dict)
+        ):
+            return None
+        actor = getattr(policy, "actor", None)
+        sac_actor = (
+            actor
+            if isinstance(policy, SACPolicy)
+            and type(policy)._predict is SACPolicy._predict
+            and isinstance(actor, Actor)
+            and type(actor).forward is Actor.forward
+            and type(actor).get_action_dist_params is Actor.get_action_dist_params
+            and not actor.use_sde
+            and policy.squash_output
+            else None
+        )
+        return cls(policy, sac_actor)
+
+    def predict(
+        self,
+        observation: np.ndarray,
+        state: tuple[np.ndarray, ...] | None = None,
+        episode_start: np.ndarray | None = None,
+        deterministic: bool = True,
+    ) -> tuple[np.ndarray, tuple[np.ndarray, ...] | None]:
+        """Deterministic actions, as ``BasePolicy.predict(observation, deterministic=True)`` gives them.
+
+        :param observation: a batch of observations (``evaluate_policy`` passes the vec env's)
+        :param state: passed through (no recurrent policies here)
+        :param episode_start: unused
+        :param deterministic: must be ``True``
+        :return: ``(actions, state)``
+        """
+        import torch as th
+
+        if not deterministic:
+            raise ValueError("this predictor plays deterministic actions only (deterministic=True)")
+        policy = self.policy
+        obs_tensor, vectorized_env = policy.obs_to_tensor(observation)
+        with th.no_grad():
+            if self.sac_actor is None:
+                actions_t = policy._predict(obs_tensor, deterministic=True)
+            else:
+                actor = self.sac_actor
+                features = actor.extract_features(obs_tensor, actor.features_extractor)
+                actions_t = th.tanh(actor.mu(actor.latent_pi(features)))
+        actions = actions_t.cpu().numpy().reshape((-1, *policy.action_space.shape))
+        if policy.squash_output:
+            actions = policy.unscale_action(actions)
+        else:
+            actions = np.clip(actions, policy.action_space.low, policy.action_space.high)
+        if not vectorized_env:
+            actions = actions.squeeze(axis=0)
+        return actions, state
 
 
 class TrainingCurveCallback:
