@@ -54,6 +54,7 @@ from stable_baselines3.common.callbacks import BaseCallback
 
 from sb3_uduc import tune_malloc
 from sb3_uduc.envs import make_env
+from sb3_uduc.evaluation.episodes import deterministic_predictor
 from sb3_uduc.evaluation.host import code_version, cpu_model
 from sb3_uduc.fast_sac.fast_sac import FastSAC
 from sb3_uduc.sac_with_model import SACWithModel
@@ -109,11 +110,12 @@ class SeededEvalCallback(BaseCallback):
         :return: one return per episode
         """
         out = []
+        predictor = deterministic_predictor(self.model)  # SB3's actions, without predict's per-call overhead
         for i in range(self.n_episodes):
             obs, _ = self.env.reset(seed=self.seed_base + i)
             total, done = 0.0, False
             while not done:
-                action, _ = self.model.predict(obs, deterministic=True)
+                action, _ = predictor.predict(obs, deterministic=True)
                 obs, reward, terminated, truncated, _ = self.env.step(action)
                 total += float(reward)
                 done = terminated or truncated
