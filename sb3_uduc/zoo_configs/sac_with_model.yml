@@ -109,9 +109,11 @@ UDUC/WalkerStand-v0@cpu: &walker_cpu
   # uduc 0.5: the paper's protocol at our scale (`python -m sb3_uduc tune-reg`, RESULTS.md "The regularizers
   # must act"): Table 5's 0.01 gives NLL's ensemble; 0.5 is the largest coefficient the model-level screen keeps
   # (nominal R2 within 0.02 of NLL's, disagreement 1.29x) and its nominal return is not below MBPO's beyond
-  # the seed noise (seeds 0-1: 813 / 842 vs 971 / 138; the rule accepts it whatever seed 2 gives). fdiv and
-  # l2 keep Table 5 until their RL confirmation has run (Table 5's l2 0.1 collapses the model).
-  reg_coef: {nll: 0.0, l2: 0.1, fdiv: 0.01, uduc: 0.5}
+  # the seed noise (seeds 0-2: 813 / 842 / 499 vs 971 / 138 / 686). fdiv 10: the same protocol; Table 5's 0.01
+  # and 1 give NLL's ensemble, 10 is the largest kept (R2 -0.009, disagreement 1.06x; 100 degrades the fit),
+  # seeds 0-2: 526 / 528 / 786 vs MBPO's 971 / 138 / 686 (interval of the mean difference [-446, +390]).
+  # l2 keeps Table 5 until its RL confirmation has run (Table 5's l2 0.1 collapses the model; candidate 3e-3).
+  reg_coef: {nll: 0.0, l2: 0.1, fdiv: 10.0, uduc: 0.5}
 
 UDUC/WalkerWalk-v0@cpu:
   <<: *walker_cpu
