@@ -29,7 +29,7 @@ UDUC/WalkerStand-v0@cpu: &walker_cpu
   policy_kwargs: "dict(net_arch=dict(pi=[256, 256], qf=[256, 256]))"
   # --- dynamics model and rollouts (sac_with_model.yml, UDUC/WalkerStand-v0@cpu)
   model_loss: uduc
-  reg_coef: {nll: 0.0, l2: 0.1, fdiv: 10.0, uduc: 0.5}   # uduc, fdiv: tuned (sac_with_model.yml, WalkerStand@cpu); l2: Table 5
+  reg_coef: {nll: 0.0, l2: 0.003, fdiv: 10.0, uduc: 0.5}   # tuned (sac_with_model.yml, WalkerStand@cpu)
   ensemble_size: 5
   model_hidden: [200, 200, 200, 200]
   model_lr: !!float 1e-3

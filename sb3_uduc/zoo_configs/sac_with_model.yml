@@ -112,8 +112,10 @@ UDUC/WalkerStand-v0@cpu: &walker_cpu
   # the seed noise (seeds 0-2: 813 / 842 / 499 vs 971 / 138 / 686). fdiv 10: the same protocol; Table 5's 0.01
   # and 1 give NLL's ensemble, 10 is the largest kept (R2 -0.009, disagreement 1.06x; 100 degrades the fit),
   # seeds 0-2: 526 / 528 / 786 vs MBPO's 971 / 138 / 686 (interval of the mean difference [-446, +390]).
-  # l2 keeps Table 5 until its RL confirmation has run (Table 5's l2 0.1 collapses the model; candidate 3e-3).
-  reg_coef: {nll: 0.0, l2: 0.1, fdiv: 10.0, uduc: 0.5}
+  # l2 3e-3: the same protocol; Table 5's 0.1 collapses the model (R2 -0.002), 1e-3 is inert, 3e-3 the largest
+  # kept (R2 -0.018, disagreement 0.98x: it pulls the members together; 5e-3 degrades the fit), seeds 0-1:
+  # 702 / 665 vs MBPO's 971 / 138 (the rule accepts it whatever seed 2 gives).
+  reg_coef: {nll: 0.0, l2: 0.003, fdiv: 10.0, uduc: 0.5}
 
 UDUC/WalkerWalk-v0@cpu:
   <<: *walker_cpu
