@@ -113,8 +113,8 @@ UDUC/WalkerStand-v0@cpu: &walker_cpu
   # and 1 give NLL's ensemble, 10 is the largest kept (R2 -0.009, disagreement 1.06x; 100 degrades the fit),
   # seeds 0-2: 526 / 528 / 786 vs MBPO's 971 / 138 / 686 (interval of the mean difference [-446, +390]).
   # l2 3e-3: the same protocol; Table 5's 0.1 collapses the model (R2 -0.002), 1e-3 is inert, 3e-3 the largest
-  # kept (R2 -0.018, disagreement 0.98x: it pulls the members together; 5e-3 degrades the fit), seeds 0-1:
-  # 702 / 665 vs MBPO's 971 / 138 (the rule accepts it whatever seed 2 gives).
+  # kept (R2 -0.018, disagreement 0.98x: it pulls the members together; 5e-3 degrades the fit), seeds 0-2:
+  # 702 / 665 / 931 vs MBPO's 971 / 138 / 686 (interval of the mean difference [-270, +527]).
   reg_coef: {nll: 0.0, l2: 0.003, fdiv: 10.0, uduc: 0.5}
 
 UDUC/WalkerWalk-v0@cpu:
