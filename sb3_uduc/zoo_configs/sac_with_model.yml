@@ -122,8 +122,9 @@ UDUC/WalkerWalk-v0@cpu:
   n_timesteps: !!float 2e4
   # uduc 0.5: on transitions of MBPO's walking policy, Table 5's 0.001 gives NLL's ensemble; 0.5 is the largest
   # coefficient the model-level screen keeps (nominal R2 -0.001, disagreement 1.33x; 1.0 degrades the fit), as
-  # on walker_stand. Its RL confirmation against MBPO is the sample-efficiency benchmark's walker_walk runs
-  # (`tune-reg --import-runs`). fdiv and l2 keep Table 5 until theirs has run.
+  # on walker_stand, and its nominal return is not below MBPO's beyond the seed noise (`tune-reg`, seeds 0-2
+  # imported from the sample-efficiency benchmark's walker_walk runs: 405 / 151 / 449 vs MBPO's 520 / 106 / 375,
+  # interval of the mean difference [-115, +75]). fdiv and l2 keep Table 5 until theirs has run.
   reg_coef: {nll: 0.0, l2: 0.01, fdiv: 0.001, uduc: 0.5}
 
 UDUC/HumanoidWalk-v0@cpu:
