@@ -133,13 +133,14 @@ PRESET_ESTIMATES: dict[str, str] = {
         "slow host, 3 SAC cells of 7-13 min, 600 evaluation cells of 8-21 s; resumable across sessions)"
     ),
     "study-v2": (
-        "about 11-12 h on 2 idle cores (from the study's measured cells on the 2026-12-24 host: 20 SACWithModel "
-        "cells of 47-69 min of one core, 5 SAC cells of ~6 min, 2000 evaluation cells of ~6 s); resumable across "
-        "sessions"
+        "about 6-13 h on 2 idle cores (from the study's measured cells on the two 2026-12-24 hosts: 20 "
+        "SACWithModel cells of 30-69 min of one core, 5 SAC cells of ~6 min, 2000 evaluation cells of 3.5-6 s); "
+        "resumable across sessions"
     ),
     "study-v2-walk": (
-        "about 6-7 h on 2 idle cores (from the measured cells on the 2026-12-24 host: 10 SACWithModel cells of "
-        "52-70 min of one core, 5 SAC cells of ~7 min, 1200 evaluation cells of ~6 s); resumable across sessions"
+        "about 4-7 h on 2 idle cores (from the measured cells on the two 2026-12-24 hosts: 10 SACWithModel cells "
+        "of 38-70 min of one core, 5 SAC cells of ~7 min, 1200 evaluation cells of 3.5-6 s); resumable across "
+        "sessions"
     ),
     "dr": (
         "about 5 h on 2 idle cores of a host like the 2026-12-15 one, about 16 h where GEMM is 4x slower "
