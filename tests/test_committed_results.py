@@ -141,3 +141,51 @@ def test_results_md_sweep_blocks_are_the_committed_reports():
         assert text[a:b] == tool.table(RESULTS / name), (
             f"RESULTS.md's {marker} block is stale: rerun `python tools/study_table.py {name} {marker}`"
         )
+
+
+def _pair_folders_tool():
+    import importlib.util
+
+    path = RESULTS.parents[1] / "tools" / "pair_folders.py"
+    spec = importlib.util.spec_from_file_location("pair_folders", path)
+    assert spec is not None and spec.loader is not None
+    module = importlib.util.module_from_spec(spec)
+    spec.loader.exec_module(module)
+    return module
+
+
+def test_results_md_tau_pairs_block_is_the_committed_folders():
+    """RESULTS.md's UDUC-temperature table is what ``tools/pair_folders.py`` prints from the two committed folders."""
+    tool = _pair_folders_tool()
+    text = (RESULTS.parents[1] / "RESULTS.md").read_text()
+    a = text.index("<!-- tau-pairs -->\n") + len("<!-- tau-pairs -->\n")
+    b = text.index("<!-- /tau-pairs -->")
+    want = tool.pair_table(
+        RESULTS / "study-v2-walker_stand",
+        "uduc",
+        RESULTS / "study-v2-walker_stand-tau0.5",
+        "uduc",
+        "τ 1",
+        "τ 0.5",
+    )
+    assert text[a:b] == want
+
+
+def test_pair_folders_pairs_by_seed(tmp_path: Path):
+    """Seeds pair across folders (only the shared ones), and the difference is B − A."""
+    tool = _pair_folders_tool()
+    header = "algo,param,seed,n_values,robust_auc,complete\n"
+    nominal = "algo,seed,n_episodes,median\n"
+    (tmp_path / "a").mkdir()
+    (tmp_path / "b").mkdir()
+    (tmp_path / "a" / "robust_auc_seeds.csv").write_text(
+        header + "x,p,0,20,0.5,true\nx,p,1,20,0.6,true\nx,p,2,20,0.9,true\ny,p,0,20,0.1,true\n"
+    )
+    (tmp_path / "b" / "robust_auc_seeds.csv").write_text(header + "x,p,0,20,0.7,true\nx,p,1,20,0.7,true\n")
+    (tmp_path / "a" / "nominal.csv").write_text(nominal + "x,0,10,800\nx,1,10,700\nx,2,10,600\n")
+    (tmp_path / "b" / "nominal.csv").write_text(nominal + "x,0,10,500\nx,1,10,400\n")
+    table = tool.pair_table(tmp_path / "a", "x", tmp_path / "b", "x")
+    row = next(line for line in table.splitlines() if line.startswith("| p |"))
+    assert "| 0 1 |" in row and "0.500 / 0.600" in row and "0.700 / 0.700" in row
+    assert "+0.150" in row
+    assert "800 / 700" in table and "500 / 400" in table
