@@ -115,6 +115,8 @@ UDUC/WalkerStand-v0@cpu: &walker_cpu
   # l2 3e-3: the same protocol; Table 5's 0.1 collapses the model (R2 -0.002), 1e-3 is inert, 3e-3 the largest
   # kept (R2 -0.018, disagreement 0.98x: it pulls the members together; 5e-3 degrades the fit), seeds 0-2:
   # 702 / 665 / 931 vs MBPO's 971 / 138 / 686 (interval of the mean difference [-270, +527]).
+  # uduc_tau stays 1 (the default): tau 0.5 spreads the members more (1.97x) but its policies were less robust
+  # than tau 1's on every parameter (paired Robust-AUC -0.14 to -0.26, seeds 0-2) and lower on nominal.
   reg_coef: {nll: 0.0, l2: 0.003, fdiv: 10.0, uduc: 0.5}
 
 UDUC/WalkerWalk-v0@cpu:
