@@ -119,11 +119,11 @@ def test_results_md_quotes_the_cartpole_regime_tables():
     assert checked == 6 + 9
 
 
-def _study_table_tool():
+def _tool(name: str = "study_table"):
     import importlib.util
 
-    path = RESULTS.parents[1] / "tools" / "study_table.py"
-    spec = importlib.util.spec_from_file_location("study_table", path)
+    path = RESULTS.parents[1] / "tools" / f"{name}.py"
+    spec = importlib.util.spec_from_file_location(name, path)
     assert spec is not None and spec.loader is not None
     module = importlib.util.module_from_spec(spec)
     spec.loader.exec_module(module)
@@ -132,7 +132,7 @@ def _study_table_tool():
 
 def test_results_md_sweep_blocks_are_the_committed_reports():
     """Each study block of RESULTS.md is what ``tools/study_table.py`` prints from its committed folder."""
-    tool = _study_table_tool()
+    tool = _tool()
     text = (RESULTS.parents[1] / "RESULTS.md").read_text()
     assert tool.BLOCKS, "no blocks registered"
     for name, marker in tool.BLOCKS.items():
@@ -143,20 +143,9 @@ def test_results_md_sweep_blocks_are_the_committed_reports():
         )
 
 
-def _pair_folders_tool():
-    import importlib.util
-
-    path = RESULTS.parents[1] / "tools" / "pair_folders.py"
-    spec = importlib.util.spec_from_file_location("pair_folders", path)
-    assert spec is not None and spec.loader is not None
-    module = importlib.util.module_from_spec(spec)
-    spec.loader.exec_module(module)
-    return module
-
-
 def test_results_md_tau_pairs_block_is_the_committed_folders():
     """RESULTS.md's UDUC-temperature table is what ``tools/pair_folders.py`` prints from the two committed folders."""
-    tool = _pair_folders_tool()
+    tool = _tool("pair_folders")
     text = (RESULTS.parents[1] / "RESULTS.md").read_text()
     a = text.index("<!-- tau-pairs -->\n") + len("<!-- tau-pairs -->\n")
     b = text.index("<!-- /tau-pairs -->")
@@ -173,7 +162,7 @@ def test_results_md_tau_pairs_block_is_the_committed_folders():
 
 def test_pair_folders_pairs_by_seed(tmp_path: Path):
     """Seeds pair across folders (only the shared ones), and the difference is B − A."""
-    tool = _pair_folders_tool()
+    tool = _tool("pair_folders")
     header = "algo,param,seed,n_values,robust_auc,complete\n"
     nominal = "algo,seed,n_episodes,median\n"
     (tmp_path / "a").mkdir()
