@@ -26,6 +26,7 @@ KINDS = {
             "summary.csv",
             "robust_auc.csv",
             "robust_auc_seeds.csv",
+            "seed_curves.csv",
             "paired.csv",
             "nominal.csv",
             "robust_auc.md",

@@ -17,6 +17,8 @@ from sb3_uduc.evaluation.aggregate import (
     nominal_table,
     robust_auc_table,
     seed_auc_table,
+    seed_curve_table,
+    summarize,
     training_curve_table,
 )
 from sb3_uduc.evaluation.algorithm_hyperparams import resolve_hyperparams, zoo_entry
@@ -39,12 +41,14 @@ REPORT_FILES = (
     "summary.csv",
     "robust_auc.csv",
     "robust_auc_seeds.csv",
+    "seed_curves.csv",
     "paired.csv",
     "paired_standing.csv",
     "nominal.csv",
     "robust_auc.md",
     "training_curves.csv",
     "curves.png",
+    "curves_seeds.png",
     "training_curves.png",
 )
 # A tiny model-based + SAC sweep on the cart-pole: 2 seeds of nll and sac, one parameter, 200 steps.
@@ -318,6 +322,16 @@ def test_quantile_option_uses_the_pooled_episodes():
     assert resolve_alt_quantile("none") is None
     with pytest.raises(ValueError, match=r"alt_quantile must be a quantile in \(0, 1\)"):
         resolve_alt_quantile(10)
+
+
+def test_seed_curve_table_is_median_and_iqr_over_seeds_of_each_seeds_median():
+    # seed s at value v: episodes [v + 10 s, v + 10 s, 1000]: each seed's median is v + 10 s, while the pooled
+    # episodes' 75 % quantile is 1000 (the outlier episodes), not a seed's
+    rows = _eval_rows([1.0, 2.0], lambda v, s, e: 1000.0 if e == 2 else v + 10.0 * s, episodes=3)
+    table = seed_curve_table(rows)
+    assert [(r["value"], r["n_seeds"], r["median"]) for r in table] == [(1.0, 3, 11.0), (2.0, 3, 12.0)]
+    assert table[0]["q25"] == pytest.approx(6.0) and table[0]["q75"] == pytest.approx(16.0)
+    assert summarize(rows)[0]["q75"] == pytest.approx(1000.0)
 
 
 def test_training_curve_table_is_median_and_iqr_over_seeds_of_the_mean_return():

@@ -15,6 +15,9 @@ Aggregation (paper Fig. 5: "median and 25%-75%-quantile shading by running on 10
 * per training cell (``nominal.csv``, :func:`nominal_table`): the nominal return (median of its
   ``nominal_rewards``) and whether it is below the sweep's ``nominal_threshold`` ("did not learn the nominal
   task"); per algorithm (:func:`nominal_by_algo`) the median over seeds and how many seeds are below;
+* per ``(algo, param, value)`` over seeds (``seed_curves.csv``, :func:`seed_curve_table`): median and 25%/75%
+  quantiles over seeds of each seed's median episode return -- the spread between policies, where the pooled
+  summary mixes it with the spread between episodes;
 * per ``(algo, env steps)`` (``training_curves.csv``, :func:`training_curve_table`): median and 25%/75%
   quantiles over seeds of each seed's mean evaluation return during training.
 
@@ -39,6 +42,7 @@ __all__ = [
     "order_key",
     "robust_auc_table",
     "seed_auc_table",
+    "seed_curve_table",
     "summarize",
     "training_curve_table",
 ]
@@ -154,6 +158,39 @@ def seed_auc_table(
                 }
             )
     return sorted(out, key=lambda r: (*order_key(r, algo_order, param_order), r["seed"]))
+
+
+def seed_curve_table(
+    eval_rows: Iterable[Mapping[str, Any]], algo_order: Sequence[str] = (), param_order: Sequence[str] = ()
+) -> list[dict[str, Any]]:
+    """Per-``(algo, param, value)`` statistics over seeds of each seed's median episode return.
+
+    :param eval_rows: evaluation rows
+    :param algo_order: order of the algorithms in the output (others follow, alphabetically)
+    :param param_order: order of the parameters in the output (others follow, alphabetically)
+    :return: one dict per ``(algo, param, value)`` with
+        :data:`~sb3_uduc.evaluation.csv_format.SEED_CURVE_FIELDS`, sorted
+    """
+    groups: dict[tuple[str, str, float], list[float]] = defaultdict(list)
+    env_ids: dict[tuple[str, str, float], str] = {}
+    for row in eval_rows:
+        key = (row["algo"], row["param"], float(row["value"]))
+        groups[key].append(float(np.median(np.asarray(row["episode_rewards"], dtype=np.float64))))
+        env_ids.setdefault(key, row["env_id"])
+    out = [
+        {
+            "algo": algo,
+            "param": param,
+            "value": value,
+            "env_id": env_ids[(algo, param, value)],
+            "n_seeds": len(medians),
+            "median": float(np.median(medians)),
+            "q25": float(np.quantile(medians, 0.25)),
+            "q75": float(np.quantile(medians, 0.75)),
+        }
+        for (algo, param, value), medians in groups.items()
+    ]
+    return sorted(out, key=lambda r: (*order_key(r, algo_order, param_order), r["value"]))
 
 
 def robust_auc_table(

@@ -21,6 +21,7 @@ __all__ = [
     "NOMINAL_FIELDS",
     "PAIRED_FIELDS",
     "SEED_AUC_FIELDS",
+    "SEED_CURVE_FIELDS",
     "SUMMARY_FIELDS",
     "format_csv",
 ]
@@ -36,6 +37,7 @@ AUC_FIELDS = (
 )  # fmt: skip
 #: extra columns of ``robust_auc.csv`` when an ``alt_quantile`` is set
 ALT_AUC_FIELDS = ("alt_quantile", "robust_auc_alt")
+SEED_CURVE_FIELDS = ("algo", "param", "value", "env_id", "n_seeds", "median", "q25", "q75")
 SEED_AUC_FIELDS = ("algo", "param", "seed", "n_values", "robust_auc", "complete")
 PAIRED_FIELDS = (
     "algo", "baseline", "param", "n_pairs", "diff_mean", "diff_min", "diff_max", "ci_lo", "ci_hi",

@@ -14,6 +14,8 @@ Files written into the results folder:
   return and how many of its seeds are below the nominal threshold; with ``alt_quantile`` also
   ``robust_auc_alt`` (the Robust-AUC of that quantile curve of the pooled episodes);
 * ``robust_auc_seeds.csv`` -- the per-seed Robust-AUC;
+* ``seed_curves.csv`` -- per ``(algo, param, value)``: median and quartiles over seeds of each seed's median
+  episode return (:func:`~sb3_uduc.evaluation.aggregate.seed_curve_table`);
 * ``paired.csv`` -- per ``(algo, param)``: the paired per-seed difference to MBPO on the same learner
   (``uduc - nll``, ``sac - nll``, ``uduc-dr - nll``; ``td3-uduc - td3-nll``, ``tqc - tqc-nll``: column
   ``baseline``, :meth:`~sb3_uduc.evaluation.report_context.ReportContext.baseline_of`), its mean and a seeded
@@ -29,6 +31,8 @@ Files written into the results folder:
   (``train_eval_freq > 0``): return vs env steps, median and IQR over seeds (the paper's Fig. 4);
 * ``curves.png`` -- testing curves (the paper's Fig. 5: median and 25-75% band, dashed nominal line,
   Robust-AUC in the legend, algorithms that did not learn the nominal task drawn dotted / dashed);
+* ``curves_seeds.png`` -- the same figure over seeds (``seed_curves.csv``: the median and IQR over seeds of each
+  seed's median return; the legend gives the median of the per-seed Robust-AUC);
 * ``rliable.csv`` / ``performance_profile.png`` -- with the ``[stats]`` extra (rliable): IQM, median and mean of
   the per-seed Robust-AUC over the parameters with stratified-bootstrap intervals, the probability of
   improvement of each pair above, and the performance profile (:mod:`~sb3_uduc.evaluation.rliable_stats`);
@@ -48,6 +52,7 @@ from sb3_uduc.evaluation.aggregate import (
     order_key,
     robust_auc_table,
     seed_auc_table,
+    seed_curve_table,
     summarize,
     training_curve_table,
 )
@@ -59,6 +64,7 @@ from sb3_uduc.evaluation.csv_format import (
     NOMINAL_FIELDS,
     PAIRED_FIELDS,
     SEED_AUC_FIELDS,
+    SEED_CURVE_FIELDS,
     SUMMARY_FIELDS,
     format_csv,
 )
@@ -75,7 +81,8 @@ class Report:
     """The tables of a sweep (see the module docstring for their columns).
 
     :param context: what they were computed with
-    :param summary: per ``(algo, param, value)``
+    :param summary: per ``(algo, param, value)``, over the pooled episodes
+    :param seed_curves: per ``(algo, param, value)``, over seeds of each seed's median return
     :param auc: per ``(algo, param)``
     :param seed_auc: per ``(algo, param, seed)``
     :param paired: per ``(algo, param)``, against MBPO on the algorithm's learner
@@ -90,6 +97,7 @@ class Report:
 
     context: ReportContext
     summary: list[dict[str, Any]] = field(default_factory=list)
+    seed_curves: list[dict[str, Any]] = field(default_factory=list)
     auc: list[dict[str, Any]] = field(default_factory=list)
     seed_auc: list[dict[str, Any]] = field(default_factory=list)
     paired: list[dict[str, Any]] = field(default_factory=list)
@@ -144,6 +152,7 @@ def compute_report(rows: Iterable[Mapping[str, Any]], context: ReportContext) ->
         context=c,
         standing=standing,
         summary=summarize(evals, c.algos, c.params),
+        seed_curves=seed_curve_table(evals, c.algos, c.params),
         auc=robust_auc_table(evals, max_reward, c.grid, c.algos, c.params, c.alt_quantile, by_algo),
         seed_auc=seed_auc,
         paired=paired,
@@ -169,6 +178,7 @@ def write_report(report: Report, out: str | Path) -> list[Path]:
         "summary.csv": format_csv(report.summary, SUMMARY_FIELDS),
         "robust_auc.csv": format_csv(report.auc, auc_fields),
         "robust_auc_seeds.csv": format_csv(report.seed_auc, SEED_AUC_FIELDS),
+        "seed_curves.csv": format_csv(report.seed_curves, SEED_CURVE_FIELDS),
         "paired.csv": format_csv(report.paired, PAIRED_FIELDS),
         "nominal.csv": format_csv(report.nominal, NOMINAL_FIELDS),
         "robust_auc.md": markdown_report(report),
@@ -190,6 +200,22 @@ def write_report(report: Report, out: str | Path) -> list[Path]:
                 nominal=c.nominal,
                 labels=c.labels,
                 title=f"{c.task.name}: testing curves (median, 25-75%)",
+                max_reward=c.task.max_episode_reward,
+                param_order=c.params,
+                algo_order=c.algos,
+                threshold=c.threshold,
+                train_ranges=c.dr_ranges,
+            )
+        )
+    if report.seed_curves:
+        written.append(
+            plot_testing_curves(
+                report.seed_curves,
+                [{**r, "robust_auc": r["seed_median"]} for r in report.auc],
+                out / "curves_seeds.png",
+                nominal=c.nominal,
+                labels=c.labels,
+                title=f"{c.task.name}: testing curves over seeds (each seed's median; median, 25-75% over seeds)",
                 max_reward=c.task.max_episode_reward,
                 param_order=c.params,
                 algo_order=c.algos,
@@ -220,7 +246,11 @@ def _rliable_files(report: Report, out: Path) -> list[Path]:
     if not report.seed_auc or not rliable_available():
         return []
     c = report.context
-    algos = [a for a in c.algos if any(r["algo"] == a for r in report.seed_auc)]
+    # A resumed sweep with failed cells has algorithms without a complete seed yet: they wait for the rerun.
+    complete = {r["algo"] for r in report.seed_auc if r["complete"] and r["robust_auc"] == r["robust_auc"]}
+    algos = [a for a in c.algos if a in complete]
+    if not algos:
+        return []
     pairs = [(a, c.baseline_of(a)) for a in algos if c.baseline_of(a) != a and c.baseline_of(a) in algos]
     pairs += [p for p in c.pairs if p not in pairs and p[0] in algos and p[1] in algos]
     import warnings
