@@ -179,3 +179,31 @@ def test_pair_folders_pairs_by_seed(tmp_path: Path):
     assert "| 0 1 |" in row and "0.500 / 0.600" in row and "0.700 / 0.700" in row
     assert "+0.150" in row
     assert "800 / 700" in table and "500 / 400" in table
+
+
+def test_study_answer_reads_the_standing_pairs(tmp_path: Path):
+    """The reading's headline row gives each parameter's plain answer from ``paired_standing.csv``."""
+    tool = _tool("study_answer")
+    (tmp_path / "nominal.csv").write_text(
+        "algo,seed,n_episodes,median\nnll,0,10,900\nnll,1,10,100\nuduc,0,10,800\nuduc,1,10,700\n"
+    )
+    head = "algo,baseline,param,threshold,n_standing_algo,n_standing_baseline,n_pairs,"
+    head += "diff_mean,ci_lo,ci_hi,rel_diff_mean,rel_ci_lo,rel_ci_hi,answer\n"
+    (tmp_path / "paired_standing.csv").write_text(
+        head
+        + "uduc,nll,thigh_length,600,2,1,3,0.1,0.05,0.15,0.2,0.1,0.3,yes\n"
+        + "uduc,nll,torso_length,600,2,1,1,-0.1,nan,nan,-0.2,nan,nan,too few\n"
+    )
+    (tmp_path / "paired.csv").write_text(
+        "algo,baseline,param,n_pairs,diff_mean,ci_lo,ci_hi\nuduc,nll,thigh_length,2,0.3,0.2,0.4\n"
+    )
+    (tmp_path / "robust_auc.csv").write_text(
+        "algo,param,robust_auc_alt\nnll,thigh_length,0.1\nnll,torso_length,0.2\n"
+        "uduc,thigh_length,0.3\nuduc,torso_length,0.4\n"
+    )
+    text = tool.answer(tmp_path)
+    assert "MBPO 1/2 (seeds 0); MBPO+UDUC 2/2 (seeds 0, 1)" in text
+    row = next(line for line in text.splitlines() if line.startswith("| MBPO+UDUC − MBPO |"))
+    assert row == "| MBPO+UDUC − MBPO | yes (+0.100 [+0.050, +0.150], n=3) | too few (-0.100, n=1) |"
+    assert "| MBPO+UDUC − MBPO | +0.300 [+0.200, +0.400] (n=2) | — |" in text
+    assert "| MBPO+UDUC | 0.300 | 0.400 |" in text and "rliable" not in text
