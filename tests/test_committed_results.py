@@ -207,3 +207,21 @@ def test_study_answer_reads_the_standing_pairs(tmp_path: Path):
     assert row == "| MBPO+UDUC − MBPO | yes (+0.100 [+0.050, +0.150], n=3) | too few (-0.100, n=1) |"
     assert "| MBPO+UDUC − MBPO | +0.300 [+0.200, +0.400] (n=2) | — |" in text
     assert "| MBPO+UDUC | 0.300 | 0.400 |" in text and "rliable" not in text
+
+
+def test_results_md_study_v2_answer_is_the_committed_report():
+    """RESULTS.md's study-v2 reading is what ``tools/study_answer.py`` prints from the committed folder."""
+    tool = _tool("study_answer")
+    text = (RESULTS.parents[1] / "RESULTS.md").read_text()
+    checked = 0
+    for task in ("walker_stand", "walker_walk"):
+        marker = f"<!-- study-v2-answer:{task} -->\n"
+        if marker not in text:
+            continue
+        a = text.index(marker) + len(marker)
+        b = text.index(f"<!-- /study-v2-answer:{task} -->")
+        assert text[a:b] == tool.answer(RESULTS / f"study-v2-{task}"), (
+            f"stale: rerun `python tools/study_answer.py docs/results/study-v2-{task}`"
+        )
+        checked += 1
+    assert checked >= 1
