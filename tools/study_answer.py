@@ -75,29 +75,20 @@ def answer(folder: Path) -> str:
         "**Headline**: paired Robust-AUC difference on the seeds where both stand (answer, mean [95 %], n):"
     )
     out.append("")
-    out += _header(params)
     pairs = list(dict.fromkeys((r["algo"], r["baseline"]) for r in standing))
-    for a, b in pairs:
-        cells = []
-        for p in params:
-            r = next(x for x in standing if (x["algo"], x["baseline"], x["param"]) == (a, b, p))
-            cells.append(
-                f"{r['answer']} ({_interval(r['diff_mean'], r['ci_lo'], r['ci_hi'])}, n={r['n_pairs']})"
-            )
-        out.append(f"| {_pair_label(a, b)} | " + " | ".join(cells) + " |")
-    out.append("")
-    out.append("Secondary, the same seeds, Robust-AUC relative to each policy's own nominal return:")
-    out.append("")
-    out += _header(params)
-    for a, b in pairs:
-        cells = []
-        for p in params:
-            r = next(x for x in standing if (x["algo"], x["baseline"], x["param"]) == (a, b, p))
-            cells.append(
-                f"{_interval(r['rel_diff_mean'], r['rel_ci_lo'], r['rel_ci_hi'])} (n={r['n_pairs']})"
-            )
-        out.append(f"| {_pair_label(a, b)} | " + " | ".join(cells) + " |")
-    out.append("")
+    cell_formats = (
+        lambda r: f"{r['answer']} ({_interval(r['diff_mean'], r['ci_lo'], r['ci_hi'])}, n={r['n_pairs']})",
+        lambda r: f"{_interval(r['rel_diff_mean'], r['rel_ci_lo'], r['rel_ci_hi'])} (n={r['n_pairs']})",
+    )
+    for i, cell in enumerate(cell_formats):
+        if i:
+            out.append("Secondary, the same seeds, Robust-AUC relative to each policy's own nominal return:")
+            out.append("")
+        out += _header(params)
+        for a, b in pairs:
+            rows = {x["param"]: x for x in standing if (x["algo"], x["baseline"]) == (a, b)}
+            out.append(f"| {_pair_label(a, b)} | " + " | ".join(cell(rows[p]) for p in params) + " |")
+        out.append("")
     out.append("Secondary, all seeds (`paired.csv`):")
     out.append("")
     out += _header(params)

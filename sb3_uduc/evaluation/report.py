@@ -191,38 +191,33 @@ def write_report(report: Report, out: str | Path) -> list[Path]:
     for name, text in texts.items():
         atomic_write_text(out / name, text)
         written.append(out / name)
-    if report.summary:
-        written.append(
-            plot_testing_curves(
-                report.summary,
-                report.auc,
-                out / "curves.png",
-                nominal=c.nominal,
-                labels=c.labels,
-                title=f"{c.task.name}: testing curves (median, 25-75%)",
-                max_reward=c.task.max_episode_reward,
-                param_order=c.params,
-                algo_order=c.algos,
-                threshold=c.threshold,
-                train_ranges=c.dr_ranges,
+    # The paper's Fig. 5 (episodes pooled over seeds), then the same over seeds (each seed's median curve).
+    figures = (
+        (report.summary, report.auc, "curves.png", "testing curves (median, 25-75%)"),
+        (
+            report.seed_curves,
+            [{**r, "robust_auc": r["seed_median"]} for r in report.auc],
+            "curves_seeds.png",
+            "testing curves over seeds (each seed's median; median, 25-75% over seeds)",
+        ),
+    )
+    for rows, auc, name, title in figures:
+        if rows:
+            written.append(
+                plot_testing_curves(
+                    rows,
+                    auc,
+                    out / name,
+                    nominal=c.nominal,
+                    labels=c.labels,
+                    title=f"{c.task.name}: {title}",
+                    max_reward=c.task.max_episode_reward,
+                    param_order=c.params,
+                    algo_order=c.algos,
+                    threshold=c.threshold,
+                    train_ranges=c.dr_ranges,
+                )
             )
-        )
-    if report.seed_curves:
-        written.append(
-            plot_testing_curves(
-                report.seed_curves,
-                [{**r, "robust_auc": r["seed_median"]} for r in report.auc],
-                out / "curves_seeds.png",
-                nominal=c.nominal,
-                labels=c.labels,
-                title=f"{c.task.name}: testing curves over seeds (each seed's median; median, 25-75% over seeds)",
-                max_reward=c.task.max_episode_reward,
-                param_order=c.params,
-                algo_order=c.algos,
-                threshold=c.threshold,
-                train_ranges=c.dr_ranges,
-            )
-        )
     written += _rliable_files(report, out)
     if report.curves:
         written.append(
