@@ -41,6 +41,7 @@ Files written into the results folder:
 """
 
 import json
+import math
 from collections.abc import Iterable, Mapping
 from dataclasses import dataclass, field
 from pathlib import Path
@@ -242,7 +243,7 @@ def _rliable_files(report: Report, out: Path) -> list[Path]:
         return []
     c = report.context
     # A resumed sweep with failed cells has algorithms without a complete seed yet: they wait for the rerun.
-    complete = {r["algo"] for r in report.seed_auc if r["complete"] and r["robust_auc"] == r["robust_auc"]}
+    complete = {r["algo"] for r in report.seed_auc if r["complete"] and math.isfinite(r["robust_auc"])}
     algos = [a for a in c.algos if a in complete]
     if not algos:
         return []
