@@ -258,6 +258,31 @@ def test_model_check_cli_refuses_bad_input_before_writing(tmp_path, capsys, extr
     assert not out.exists()
 
 
+def test_model_check_refuses_cached_sets_of_a_policy_trained_again_at_the_same_path(tmp_path, capsys) -> None:
+    import hashlib
+    import json
+
+    from sb3_uduc.envs import get_task
+    from sb3_uduc.model_check.cli import build_parser, data_recipe
+
+    zip_path = tmp_path / "policy.zip"
+    zip_path.write_bytes(b"the first training's bytes")
+    out = tmp_path / "mc"
+    argv = [*SMOKE, "--params", "pole_mass", "--out", str(out)]
+    argv[argv.index("--random")] = "--model"
+    argv.insert(argv.index("--model") + 1, str(zip_path))
+    args = build_parser().parse_args(argv)
+    recipe = data_recipe(args, get_task(args.env))
+    assert recipe["policy_sha256"] == hashlib.sha256(b"the first training's bytes").hexdigest()
+    (out / "data").mkdir(parents=True)
+    (out / "data" / "data.json").write_text(json.dumps(recipe), encoding="utf-8")
+    zip_path.write_bytes(b"another training's bytes")  # same path, another policy
+    assert check_main(argv) == 2
+    err = capsys.readouterr().err
+    assert "other data" in err and "policy_sha256" in err
+    assert not (out / "rows.jsonl").exists()
+
+
 def test_tune_reg_screen_only_writes_its_decision(tmp_path) -> None:
     out = tmp_path / "tune"
     argv = [

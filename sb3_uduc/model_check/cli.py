@@ -18,7 +18,7 @@ from collections.abc import Sequence
 from pathlib import Path
 from typing import Any
 
-__all__ = ["build_parser", "main", "prepare_data"]
+__all__ = ["build_parser", "data_recipe", "main", "prepare_data"]
 
 DEFAULT_OUT = Path("results") / "model_check"
 
@@ -111,6 +111,31 @@ def set_name(param: str, value: float) -> str:
     return f"{param}={value:g}"
 
 
+def data_recipe(args: argparse.Namespace, task: Any) -> dict[str, Any]:
+    """What the check's transitions are made of, as ``data/data.json`` records it.
+
+    The policy is named by its path *and* its file's SHA-256: a zip trained again at the same path (on another
+    CPU model the same seed gives another policy) must not reuse, or silently replace, the cached sets.
+
+    :param args: the parsed options
+    :param task: the task spec
+    :return: the recipe (JSON-serializable)
+    """
+    import hashlib
+
+    policy_sha = None if args.random else hashlib.sha256(Path(args.model).read_bytes()).hexdigest()
+    return {
+        "env": task.base_id,
+        "policy": "random" if args.random else str(Path(args.model).resolve()),
+        "policy_sha256": policy_sha,
+        "buffer": None if args.buffer is None else str(Path(args.buffer).resolve()),
+        "train_steps": args.train_steps,
+        "test_steps": args.test_steps,
+        "perturbed_steps": args.perturbed_steps,
+        "data_seed": args.data_seed,
+    }
+
+
 def prepare_data(
     args: argparse.Namespace, out: Path, task: Any, with_train: bool = True
 ) -> tuple[Any, dict[str, Any], dict[str, tuple[str, float]]]:
@@ -133,21 +158,15 @@ def prepare_data(
 
     values = _task_values(task, args)
     set_params = {set_name(p, v): (p, v) for p, vs in values.items() for v in vs}
-    recipe = {
-        "env": task.base_id,
-        "policy": "random" if args.random else str(Path(args.model).resolve()),
-        "buffer": None if args.buffer is None else str(Path(args.buffer).resolve()),
-        "train_steps": args.train_steps,
-        "test_steps": args.test_steps,
-        "perturbed_steps": args.perturbed_steps,
-        "data_seed": args.data_seed,
-    }
+    recipe = data_recipe(args, task)
     data_dir = out / "data"
     meta = data_dir / "data.json"
     if meta.is_file():
         old = json.loads(meta.read_text(encoding="utf-8"))
-        if {k: old.get(k) for k in recipe} != recipe:
-            diff = {k: (old.get(k), v) for k, v in recipe.items() if old.get(k) != v}
+        # a folder written before the policy's hash was recorded is compared on the other keys
+        keys = [k for k in recipe if k in old or k != "policy_sha256"]
+        if any(old.get(k) != recipe[k] for k in keys):
+            diff = {k: (old.get(k), recipe[k]) for k in keys if old.get(k) != recipe[k]}
             raise ValueError(f"{out} holds a check of other data {diff} (old, new); choose another --out")
     policy = None if args.random else policy_from_zip(args.model)
     data_dir.mkdir(parents=True, exist_ok=True)
