@@ -126,8 +126,12 @@ UDUC/WalkerWalk-v0@cpu:
   # coefficient the model-level screen keeps (nominal R2 -0.001, disagreement 1.33x; 1.0 degrades the fit), as
   # on walker_stand, and its nominal return is not below MBPO's beyond the seed noise (`tune-reg`, seeds 0-2
   # imported from the sample-efficiency benchmark's walker_walk runs: 405 / 151 / 449 vs MBPO's 520 / 106 / 375,
-  # interval of the mean difference [-115, +75]). fdiv and l2 keep Table 5 until theirs has run.
-  reg_coef: {nll: 0.0, l2: 0.01, fdiv: 0.001, uduc: 0.5}
+  # interval of the mean difference [-115, +75]).
+  # l2 5e-3: the same protocol; Table 5's 1e-2 degrades the nominal fit here (R2 -0.032), 3e-3 is inert, 5e-3 the
+  # largest kept (R2 -0.015 and -0.009 on two data sets, disagreement 0.98x / 1.00x, best member 1.03-1.12x),
+  # seeds 0-2: 271 / 388 / 434 vs MBPO's 520 / 106 / 375 (interval of the mean difference [-249, +282]).
+  # fdiv keeps Table 5 until its confirmation (RESULTS.md, walker_walk FDIV rule) has run.
+  reg_coef: {nll: 0.0, l2: 0.005, fdiv: 0.001, uduc: 0.5}
 
 UDUC/HumanoidWalk-v0@cpu:
   <<: *walker_cpu
