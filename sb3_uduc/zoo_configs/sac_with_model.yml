@@ -130,8 +130,10 @@ UDUC/WalkerWalk-v0@cpu:
   # l2 5e-3: the same protocol; Table 5's 1e-2 degrades the nominal fit here (R2 -0.032), 3e-3 is inert, 5e-3 the
   # largest kept (R2 -0.015 and -0.009 on two data sets, disagreement 0.98x / 1.00x, best member 1.03-1.12x),
   # seeds 0-2: 271 / 388 / 434 vs MBPO's 520 / 106 / 375 (interval of the mean difference [-249, +282]).
-  # fdiv keeps Table 5 until its confirmation (RESULTS.md, walker_walk FDIV rule) has run.
-  reg_coef: {nll: 0.0, l2: 0.005, fdiv: 0.001, uduc: 0.5}
+  # fdiv 30: the same protocol; Table 5's 1e-3 gives NLL's ensemble, 10 is inert on a second data set (2 fit
+  # seeds), 30 the largest kept (R2 -0.019, disagreement 1.06x; 100 degrades the fit, R2 -0.073), seeds 0-1:
+  # 110 / 357 vs MBPO's 520 / 106 (interval of the mean difference [-410, +250]).
+  reg_coef: {nll: 0.0, l2: 0.005, fdiv: 30.0, uduc: 0.5}
 
 UDUC/HumanoidWalk-v0@cpu:
   <<: *walker_cpu
